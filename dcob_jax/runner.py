@@ -1,0 +1,517 @@
+"""The batched runner: many worlds in one compiled program, run in chunks with checkpoints.
+
+A *world* is one learner (θ, trace) with one environment. A run is a flat axis of W worlds, the
+product of action sets × hyperparameter settings × seeds (more axes later flatten into the same
+axis), so one ``jit(vmap(...))`` covers every comparison of a figure. Each world carries its own
+PRNG key, its traced hyperparameters (:class:`~dcob_jax.config.LearnerHyper`) and the parameters
+of its own action set (:class:`~dcob_jax.action_sets.ActionSetParams`, padded to a common size).
+
+Two entry points:
+
+* :func:`make_train` returns ``train(key, hyper, aset, shared)`` for one world, running its whole
+  training inside one compiled call (a ``while_loop`` over fixed-length chunks of slots); batch it
+  with ``jax.jit(jax.vmap(train, in_axes=(0, 0, 0, None)))``.
+* :func:`run` drives the same program from the host in chunks: a progress line between chunks,
+  results (npz) and a checkpoint written after every chunk, and resume from the last complete
+  chunk with results identical to an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import sys
+import time
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dcob_jax import action_sets as asets
+from dcob_jax.config import LearnerConfig, LearnerHyper, validate_hyper
+from dcob_jax.learner_loop import Shared, WorldProgram, WorldState
+from dcob_jax.ngnet import BasisSet, to_device
+
+WORLD_AXIS = "worlds"
+
+
+# --------------------------------------------------------------------------------------------
+# The world axis
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Worlds:
+    """The flat world axis: per-world program inputs (NumPy) and host-side labels."""
+
+    keys: np.ndarray  # (W, 2) uint32 PRNG keys
+    hyper: LearnerHyper  # leaves (W,)
+    aset: asets.ActionSetParams  # leaves (W, …)
+    set_index: np.ndarray  # (W,) index into the run's action-set names
+    hyper_index: np.ndarray  # (W,) index into the run's hyperparameter settings
+    seed: np.ndarray  # (W,)
+    set_names: tuple[str, ...]
+    hypers: tuple[LearnerHyper, ...]  # the distinct settings, as given
+
+    @property
+    def size(self) -> int:
+        return int(self.seed.shape[0])
+
+    def labels(self) -> dict:
+        return dict(set_index=self.set_index, hyper_index=self.hyper_index, seed=self.seed,
+                    set_names=list(self.set_names))
+
+
+def make_worlds(bundle: asets.ActionSetBundle, seeds: int | Sequence[int],
+                hypers: LearnerHyper | Sequence[LearnerHyper]) -> Worlds:
+    """Worlds for every (action set, hyperparameter setting, seed), seeds varying fastest.
+
+    A world's key depends on its seed only, so a seed gives the same world whether it runs alone
+    or beside other action sets or settings.
+    """
+    seeds = _check_seeds(seeds)
+    if isinstance(hypers, LearnerHyper):
+        hypers = [hypers]
+    hypers = [LearnerHyper(*(float(v) for v in h)) for h in hypers]
+    if not hypers:
+        raise ValueError("hypers: empty; give at least one hyperparameter setting")
+    for h in hypers:
+        validate_hyper(h)
+    n_sets = len(bundle.names)
+    s_idx, h_idx, seed = (a.reshape(-1) for a in np.meshgrid(
+        np.arange(n_sets), np.arange(len(hypers)), np.asarray(seeds), indexing="ij"))
+    keys = np.stack([np.asarray(jax.random.PRNGKey(int(sd))) for sd in seed]).astype(np.uint32)
+    hyp = LearnerHyper(*(np.asarray([hypers[i][f] for i in h_idx], np.float64)
+                         for f in range(len(LearnerHyper._fields))))
+    return Worlds(keys, hyp, bundle.for_worlds(s_idx), s_idx.astype(np.int32),
+                  h_idx.astype(np.int32), seed.astype(np.int64), bundle.names, tuple(hypers))
+
+
+def _check_seeds(seeds) -> np.ndarray:
+    if isinstance(seeds, (int, np.integer)) and not isinstance(seeds, bool):
+        if seeds < 1:
+            raise ValueError(f"seeds: got {seeds}; expected a positive number of seeds")
+        return np.arange(int(seeds))
+    arr = np.asarray(list(seeds))
+    if arr.size == 0 or arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer) or np.any(arr < 0):
+        raise ValueError(f"seeds: got {seeds!r}; expected a count >= 1 or non-negative integers")
+    if len(set(arr.tolist())) != arr.size:
+        raise ValueError(f"seeds: duplicates in {seeds!r}")
+    return arr
+
+
+# --------------------------------------------------------------------------------------------
+# An experiment: the program, its shared data and its worlds
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """Everything needed to compile and run one batched run."""
+
+    program: WorldProgram
+    shared: Shared  # device arrays
+    worlds: Worlds
+    bundle: asets.ActionSetBundle
+    metadata: dict  # JSON-ready description (config, BF source, …)
+
+    def device_inputs(self, dtype=None):
+        dtype = dtype or self.program.dtype
+        w = self.worlds
+        hyper = LearnerHyper(*(jnp.asarray(v, dtype) for v in w.hyper))
+        aset = asets.ActionSetParams(*(
+            jnp.asarray(v, dtype) if np.issubdtype(np.asarray(v).dtype, np.floating) else jnp.asarray(v)
+            for v in w.aset))
+        return jnp.asarray(w.keys), hyper, aset
+
+
+def make_shared(task, basis: BasisSet, d_n: np.ndarray, dtype) -> Shared:
+    dev = to_device(basis, dtype)
+    geom = asets.DCOBGeometry(dev.mu, jnp.asarray(d_n, dtype))
+    reset_state = jax.jit(task.reset)(jax.random.PRNGKey(0)) if task.deterministic_reset else None
+    return Shared(dev, geom, reset_state)
+
+
+def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet, d_n: np.ndarray,
+                    learner: LearnerConfig, *, distance_norm: str, reference_offset: int,
+                    seeds, episodes: int, hypers=None, steps_per_slot: int | None = None,
+                    table_mode_of: Callable | None = None, dtype=jnp.float32,
+                    batch_axis: bool = False, policy=None, metadata: dict | None = None) -> Experiment:
+    """Assemble an experiment from a task, action-set specs and a basis set (validated first)."""
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes: got {episodes!r}; expected a positive integer")
+    if basis.dim != task.state_dim:
+        raise ValueError(f"basis: units of dimension {basis.dim}; the {task.name} task's state "
+                         f"has dimension {task.state_dim}")
+    statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, distance_norm, reference_offset)
+    bundle = asets.build_action_sets(specs, basis, d_n, statics, table_mode_of=table_mode_of)
+    if steps_per_slot is None:
+        steps_per_slot = bundle.max_steps
+    if isinstance(steps_per_slot, bool) or not isinstance(steps_per_slot, (int, np.integer)) or steps_per_slot < 1:
+        raise ValueError(f"steps_per_slot: got {steps_per_slot!r}; expected a positive integer")
+    worlds = make_worlds(bundle, seeds, learner.hyper() if hypers is None else hypers)
+    program = WorldProgram(task=task, statics=statics, learner=learner,
+                           num_actions=bundle.max_actions, num_features=basis.num_units,
+                           episodes=int(episodes), steps_per_slot=int(steps_per_slot), dtype=dtype,
+                           batch_axis=WORLD_AXIS if batch_axis else None, policy=policy)
+    shared = make_shared(task, basis, d_n, dtype)
+    meta = dict(task=task.name, task_info=task.info, action_sets=list(bundle.names),
+                num_actions=list(bundle.num_actions), max_actions=bundle.max_actions,
+                num_bfs=basis.num_units, bf_dim=basis.dim, episodes=int(episodes),
+                steps_per_slot=int(steps_per_slot), max_action_steps=bundle.max_steps,
+                learner=dataclasses.asdict(learner), worlds=worlds.size,
+                seeds=sorted(set(worlds.seed.tolist())),
+                hypers=[h._asdict() for h in worlds.hypers], dtype=jnp.dtype(dtype).name,
+                d_n=dict(min=float(np.min(d_n)), max=float(np.max(d_n)), mean=float(np.mean(d_n))))
+    meta.update(metadata or {})
+    return Experiment(program, shared, worlds, bundle, meta)
+
+
+# --------------------------------------------------------------------------------------------
+# Compiled functions
+# --------------------------------------------------------------------------------------------
+
+
+def batched_init(program: WorldProgram):
+    """jit(vmap(init)) over worlds: (keys, hyper, aset, shared) → WorldState with a world axis."""
+    return jax.jit(jax.vmap(program.init, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS))
+
+
+def batched_chunk(program: WorldProgram, num_slots: int, *, donate: bool = True):
+    """jit(vmap(run_slots)) over worlds for a fixed number of slots (one chunk)."""
+
+    def chunk(state, hyper, aset, shared):
+        return program.run_slots(state, hyper, aset, shared, num_slots)
+
+    vm = jax.vmap(chunk, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS)
+    return jax.jit(vm, donate_argnums=(0,) if donate else ())
+
+
+def make_train(program: WorldProgram, slots_per_chunk: int = 256):
+    """``train(key, hyper, aset, shared) -> WorldState`` for one world: the whole run, compiled.
+
+    Runs fixed-length chunks of slots until the world has completed its episodes (or diverged).
+    Under ``vmap`` the loop runs until every world is done, finished worlds frozen by masks.
+    """
+    if program.batch_axis is not None:
+        raise ValueError("make_train: build the program with batch_axis=None")
+
+    def train(key, hyper, aset, shared):
+        state = program.init(key, hyper, aset, shared)
+        return jax.lax.while_loop(
+            program.live, lambda s: program.run_slots(s, hyper, aset, shared, slots_per_chunk), state)
+
+    return train
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+
+
+class RunResult(NamedTuple):
+    """Per-world, per-episode outcomes of a run (NumPy), with labels and timings."""
+
+    returns: np.ndarray  # (W, E) undiscounted return per episode; NaN where not completed
+    ep_len: np.ndarray  # (W, E) task steps per episode
+    ep_actions: np.ndarray  # (W, E) actions per episode
+    ep_end: np.ndarray  # (W, E) END_* bits
+    completed: np.ndarray  # (W,) episodes completed
+    diverged: np.ndarray  # (W,) bool
+    diverged_at: np.ndarray  # (W,) episode at which a world blew up (−1: never)
+    labels: dict
+    info: dict  # timings, device, versions, chunks
+
+
+def result_from_state(state: WorldState, worlds: Worlds, info: dict) -> RunResult:
+    g = lambda a: np.asarray(jax.device_get(a))  # noqa: E731
+    return RunResult(g(state.returns), g(state.ep_len), g(state.ep_actions), g(state.ep_end),
+                     g(state.n_eps), g(state.diverged), g(state.diverged_at), worlds.labels(), info)
+
+
+def save_result(path: str, result: RunResult) -> None:
+    """Write the per-episode arrays as npz (atomically) and the rest as JSON beside it."""
+    arrays = dict(returns=result.returns, ep_len=result.ep_len, ep_actions=result.ep_actions,
+                  ep_end=result.ep_end, completed=result.completed, diverged=result.diverged,
+                  diverged_at=result.diverged_at, set_index=result.labels["set_index"],
+                  hyper_index=result.labels["hyper_index"], seed=result.labels["seed"],
+                  set_names=np.asarray(result.labels["set_names"]))
+    _atomic_savez(path, arrays)
+
+
+def load_result(path: str) -> RunResult:
+    with np.load(path, allow_pickle=False) as z:
+        labels = dict(set_index=z["set_index"], hyper_index=z["hyper_index"], seed=z["seed"],
+                      set_names=[str(s) for s in z["set_names"]])
+        res = RunResult(z["returns"], z["ep_len"], z["ep_actions"], z["ep_end"], z["completed"],
+                        z["diverged"], z["diverged_at"], labels, {})
+    meta = os.path.splitext(path)[0] + ".json"
+    if os.path.exists(meta):
+        with open(meta) as f:
+            res = res._replace(info=json.load(f))
+    return res
+
+
+def _atomic_savez(path: str, arrays: dict) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+    os.replace(tmp, path)
+
+
+def _atomic_json(path: str, obj: dict) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1, sort_keys=True, default=_json_default)
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def environment_info() -> dict:
+    """Device, platform and library versions, for every result file."""
+    import platform
+
+    info = dict(jax=jax.__version__, numpy=np.__version__, python=platform.python_version(),
+                backend=jax.default_backend(),
+                devices=[f"{d.platform}:{getattr(d, 'device_kind', '?')}" for d in jax.devices()],
+                device_kind=jax.devices()[0].device_kind, cpu_count=os.cpu_count(),
+                host=platform.node())
+    try:
+        import jaxlib
+
+        info["jaxlib"] = jaxlib.__version__
+    except Exception:  # pragma: no cover
+        pass
+    from importlib import metadata
+
+    for dist in ("mujoco", "mujoco-mjx", "optax", "chex"):
+        try:
+            info[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            pass
+    return info
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+
+def _state_arrays(state: WorldState) -> dict:
+    leaves, _ = jax.tree_util.tree_flatten_with_path(state)
+    return {jax.tree_util.keystr(p): np.asarray(jax.device_get(v)) for p, v in leaves}
+
+
+def _state_from_arrays(arrays, template: WorldState) -> WorldState:
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    out = []
+    for p, v in leaves:
+        k = jax.tree_util.keystr(p)
+        if k not in arrays:
+            raise ValueError(f"checkpoint: missing array {k}")
+        a = arrays[k]
+        if a.shape != v.shape or a.dtype != v.dtype:
+            raise ValueError(f"checkpoint: {k} has {a.shape} {a.dtype}, expected {v.shape} {v.dtype}")
+        out.append(jnp.asarray(a))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def fingerprint(exp: Experiment, slots_per_chunk: int) -> str:
+    """Identifies a run: a checkpoint resumes only the run that wrote it."""
+    w = exp.worlds
+    blob = json.dumps(dict(meta=exp.metadata, slots=slots_per_chunk,
+                           seed=w.seed.tolist(), set_index=w.set_index.tolist(),
+                           hyper_index=w.hyper_index.tolist()),
+                      sort_keys=True, default=_json_default)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+# --------------------------------------------------------------------------------------------
+# The host loop
+# --------------------------------------------------------------------------------------------
+
+
+class _Progress:
+    def __init__(self, total: int, label: str, enabled: bool, stream=None):
+        self.total, self.label, self.enabled = total, label, enabled
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+
+    def update(self, done: int, chunk: int, extra: str = "") -> None:
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.t0
+        frac = done / max(1, self.total)
+        eta = el / frac * (1 - frac) if frac > 0 else float("nan")
+        bar = "#" * int(30 * frac)
+        self.stream.write(f"\r[{self.label}] |{bar:<30}| {done}/{self.total} episodes "
+                          f"({100 * frac:5.1f}%) chunk {chunk} {el:6.1f}s eta {eta:6.1f}s {extra}")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _bucket(live: int, current: int, multiple: int, minimum: int) -> int:
+    """The batch size for ``live`` worlds: shrink (to a power of two, a multiple of
+    ``multiple``, at least ``minimum``) only once at most half of the current batch is live."""
+    if live > current // 2:
+        return current
+    b = 1
+    while b < max(live, minimum):
+        b *= 2
+    b = -(-b // multiple) * multiple
+    return min(b, current)
+
+
+def _gather(tree, idx):
+    return jax.tree.map(lambda a: np.asarray(a)[idx], tree)
+
+
+def _scatter(full, batch, positions, keep) -> None:
+    """Write the batch rows that are real worlds (not pads) back into the host-side state."""
+    for f, b in zip(jax.tree.leaves(full), jax.tree.leaves(batch)):
+        f[positions[keep]] = np.asarray(b)[keep]
+
+
+def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
+        slots_per_chunk: int = 1000, resume: bool = True, progress: bool = True,
+        max_chunks: int | None = None, checkpoint_every: int = 1, compact: bool = True,
+        min_batch: int = 16, batch_multiple: int = 1) -> RunResult:
+    """Run an experiment in compiled chunks until every world has completed its episodes.
+
+    With ``out_dir``: ``<name>.npz`` (per-world, per-episode arrays) and ``<name>.json``
+    (metadata, versions, device, timings) are rewritten after every ``checkpoint_every`` chunks,
+    and ``<name>.ckpt.npz`` holds the full state; a later call with the same arguments resumes
+    from it and gives the same numbers as an uninterrupted run. ``max_chunks`` stops early (the
+    run can be resumed). Diverged worlds are reported in the result, never averaged in.
+
+    Worlds finish at different times (episodes differ in length). With ``compact``, once at
+    most half of the batch is still running, the running worlds are gathered into a smaller batch
+    (a power of two ≥ ``min_batch``, a multiple of ``batch_multiple``; one more compile per size),
+    so finished worlds stop costing time. Where each world sits in the batch is kept in the checkpoint, so a
+    resumed run continues with the same batch.
+    """
+    if isinstance(slots_per_chunk, bool) or not isinstance(slots_per_chunk, (int, np.integer)) or slots_per_chunk < 1:
+        raise ValueError(f"slots_per_chunk: got {slots_per_chunk!r}; expected a positive integer")
+    if isinstance(batch_multiple, bool) or not isinstance(batch_multiple, (int, np.integer)) or batch_multiple < 1:
+        raise ValueError(f"batch_multiple: got {batch_multiple!r}; expected a positive integer")
+    if exp.worlds.size % batch_multiple:
+        raise ValueError(f"batch_multiple: {exp.worlds.size} worlds are not a multiple of "
+                         f"{batch_multiple}")
+    program, w = exp.program, exp.worlds
+    inputs = jax.tree.map(np.asarray, exp.device_inputs())
+    fp = fingerprint(exp, slots_per_chunk)
+    paths = None
+    if out_dir is not None:
+        os.makedirs(out_dir, exist_ok=True)
+        base = os.path.join(out_dir, name)
+        paths = dict(npz=base + ".npz", json=base + ".json", ckpt=base + ".ckpt.npz")
+
+    t0 = time.perf_counter()
+    full = jax.tree.map(lambda a: np.array(a),  # host copy of every world's state
+                        jax.device_get(batched_init(program)(*inputs, exp.shared)))
+    positions = np.arange(w.size)
+    is_pad = np.zeros(w.size, bool)
+    chunks_done, resumed_from, prior_run_s = 0, None, 0.0
+    if paths and resume and os.path.exists(paths["ckpt"]):
+        with np.load(paths["ckpt"], allow_pickle=False) as z:
+            if str(z["__fingerprint__"]) != fp:
+                raise ValueError(f"resume: {paths['ckpt']} belongs to another run "
+                                 f"(settings differ); remove it or pass resume=False")
+            chunks_done = int(z["__chunks__"])
+            prior_run_s = float(z["__run_s__"])
+            positions, is_pad = np.array(z["__positions__"]), np.array(z["__is_pad__"])
+            full = jax.tree.map(np.array, jax.device_get(_state_from_arrays(z, full)))
+        resumed_from = chunks_done
+    init_s = time.perf_counter() - t0
+
+    compiled: dict[int, Callable] = {}
+    compile_s = 0.0
+
+    def chunk_for(b: int, args):
+        nonlocal compile_s
+        if b not in compiled:
+            tc = time.perf_counter()  # compile apart from running (AOT), reported separately
+            compiled[b] = batched_chunk(program, slots_per_chunk).lower(*args).compile()
+            compile_s += time.perf_counter() - tc
+        return compiled[b]
+
+    def load_batch():
+        st = jax.device_put(_gather(full, positions))
+        return st, jax.device_put(_gather(inputs[1], positions)), jax.device_put(_gather(inputs[2], positions))
+
+    state, hyper_b, aset_b = load_batch()
+    total = w.size * program.episodes
+    bar = _Progress(total, name, progress)
+    info = dict(metadata=exp.metadata, environment=environment_info(), fingerprint=fp,
+                slots_per_chunk=slots_per_chunk, init_s=init_s, resumed_from_chunk=resumed_from)
+    run_s = prior_run_s
+    slots_run = []  # (batch size, chunks) as the batch shrinks
+    bar.update(int(full.n_eps.sum()), chunks_done)
+    while True:
+        live_b = np.asarray(jax.device_get(program.live(state))) & ~is_pad
+        if not live_b.any() or (max_chunks is not None and chunks_done >= max_chunks):
+            break
+        b = positions.shape[0]
+        b_new = _bucket(int(live_b.sum()), b, batch_multiple, min_batch) if compact else b
+        if b_new < b:
+            _scatter(full, jax.device_get(state), positions, ~is_pad)
+            live_idx = positions[live_b]
+            spare = np.flatnonzero(~np.isin(np.arange(w.size), live_idx))[0]  # a frozen world
+            positions = np.concatenate([live_idx, np.full(b_new - live_idx.size, spare)])
+            is_pad = np.arange(b_new) >= live_idx.size
+            state, hyper_b, aset_b = load_batch()
+        fn = chunk_for(positions.shape[0], (state, hyper_b, aset_b, exp.shared))
+        tr = time.perf_counter()
+        state = fn(state, hyper_b, aset_b, exp.shared)
+        n_eps_b = np.asarray(jax.device_get(state.n_eps))  # syncs
+        run_s += time.perf_counter() - tr
+        chunks_done += 1
+        if slots_run and slots_run[-1][0] == positions.shape[0]:
+            slots_run[-1][1] += 1
+        else:
+            slots_run.append([positions.shape[0], 1])
+        n_eps = full.n_eps.copy()
+        n_eps[positions[~is_pad]] = n_eps_b[~is_pad]
+        n_div = int(full.diverged.sum() + np.asarray(state.diverged)[~is_pad].sum())
+        bar.update(int(n_eps.sum()), chunks_done, f"batch {positions.shape[0]}"
+                   + (f" diverged {n_div}" if n_div else ""))
+        if paths and (chunks_done % checkpoint_every == 0):
+            _scatter(full, jax.device_get(state), positions, ~is_pad)
+            _write(paths, full, positions, is_pad, w, dict(info, compile_s=compile_s),
+                   chunks_done, run_s, fp)
+    bar.close()
+    _scatter(full, jax.device_get(state), positions, ~is_pad)
+    info.update(compile_s=compile_s, chunks=chunks_done, run_s=run_s,
+                slots=chunks_done * slots_per_chunk, batch_history=slots_run,
+                complete=bool(np.all((full.n_eps >= program.episodes) | full.diverged)))
+    if paths:
+        _write(paths, full, positions, is_pad, w, info, chunks_done, run_s, fp)
+    return result_from_state(full, w, info)
+
+
+def _write(paths, full, positions, is_pad, worlds, info, chunks, run_s, fp) -> None:
+    arrays = _state_arrays(full)
+    arrays.update(__fingerprint__=np.asarray(fp), __chunks__=np.asarray(chunks),
+                  __run_s__=np.asarray(run_s), __positions__=positions, __is_pad__=is_pad)
+    _atomic_savez(paths["ckpt"], arrays)
+    res = result_from_state(full, worlds, info)
+    save_result(paths["npz"], res)
+    meta = dict(info, chunks=chunks, run_s=run_s, completed_episodes=int(res.completed.sum()),
+                diverged_worlds=np.flatnonzero(res.diverged).tolist())
+    _atomic_json(paths["json"], meta)
