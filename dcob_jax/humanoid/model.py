@@ -1,0 +1,318 @@
+"""The 5-DoF humanoid of paper section VI as a MuJoCo / MJX model (`humanoid.md` §2–§8).
+
+The robot (18 links, 17 hinges, 1.2 kg) ships as ``humanoid.xml`` next to this file, built from the
+spec's MJCF table (§3.4): every hinge axis is minus the original's ODE axis (§3.3), so MuJoCo's qpos
+and qvel are the ODE angles and rates and ranges, BF centres and PD targets are used unchanged.
+
+Names in the XML carry the spec's numbers: body ``Lk_*`` is link Lk, joint ``Jk_*`` is joint Jk,
+actuator ``Ak_*`` drives Jk. :data:`BODY_NAMES` and :data:`JOINT_NAMES` list them in that order;
+:func:`make_physics` resolves every name to an index array once, so traced code never looks up a
+string.
+
+Actuation (§5): one position actuator per joint, gear 1, u_j = clip(K_p·(target_j − q_j) −
+K_d·q̇_j, ±torque_limit) (eqs. 31, 35). ``pd_integration='implicit'`` (the ``paper`` preset, K_p 5,
+K_d 1.6, 2.06 Nm) uses the ``implicitfast`` integrator, whose MJX-JAX implementation solves
+(M + δt·K_d)·Δv = δt·f even when the actuator force is clamped, so the paper's gains are stable.
+C MuJoCo and the MJX Warp backend drop the velocity derivative of saturated actuators and chatter
+(§5.2): every reference computation for the ``paper`` preset, CPU tests included, runs MJX with
+``impl='jax'`` (on the CPU). ``'explicit'`` (``skyai``: 2.5, 0.08, 1.029 Nm) uses MuJoCo's
+``Euler``, i.e. ODE's semi-implicit Euler with the explicit clipped PD torque.
+"""
+
+from __future__ import annotations
+
+import pathlib
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from dcob_jax.config import HumanoidConfig
+
+XML_PATH = pathlib.Path(__file__).with_name("humanoid.xml")
+
+# Link Lk is BODY_NAMES[k]; joint Jk is JOINT_NAMES[k] (spec §3.1, §3.2).
+BODY_NAMES = (
+    "L0_torso", "L1_head",
+    "L2_l_shoulder", "L3_l_upper_arm", "L4_l_forearm",
+    "L5_r_shoulder", "L6_r_upper_arm", "L7_r_forearm",
+    "L8_l_hip", "L9_l_thigh", "L10_l_shank", "L11_l_ankle", "L12_l_foot",
+    "L13_r_hip", "L14_r_thigh", "L15_r_shank", "L16_r_ankle", "L17_r_foot",
+)
+JOINT_NAMES = (
+    "J0_neck_yaw",
+    "J1_l_shoulder_pitch", "J2_l_shoulder_roll", "J3_l_elbow",
+    "J4_r_shoulder_pitch", "J5_r_shoulder_roll", "J6_r_elbow",
+    "J7_l_hip_roll", "J8_l_hip_pitch", "J9_l_knee", "J10_l_ankle_pitch", "J11_l_ankle_roll",
+    "J12_r_hip_roll", "J13_r_hip_pitch", "J14_r_knee", "J15_r_ankle_pitch", "J16_r_ankle_roll",
+)
+ACTUATOR_NAMES = tuple("A" + n[1:] for n in JOINT_NAMES)
+ROOT_JOINT = "root"
+FLOOR_GEOM = "floor"
+
+NUM_JOINTS = 17
+CONTROLLED = (1, 3, 8, 9, 10)  # q1…q5 of the paper: J1, J3, J8, J9, J10 (§4)
+MIRRORED = (4, 6, 13, 14, 15)  # their right twins, same target (factor +1)
+TOUCH_LINKS = (0, 1, 12, 17)  # bodies whose ground contact is flagged: torso, head, feet (§7)
+TORSO, HEAD, L_FOOT, R_FOOT = 0, 1, 2, 3  # rows of the touch arrays (positions in TOUCH_LINKS)
+
+TOUCH_EPS = 1e-6  # ε_touch: a floor contact slot "touches" at distance ≤ 1e-6 m (§7.1)
+
+
+def mirror_matrix() -> np.ndarray:
+    """T (17, 5), §4: row J of T·q_d is the target of joint J; rows 1, 4 ← q1; 3, 6 ← q2;
+    8, 13 ← q3; 9, 14 ← q4; 10, 15 ← q5; zeros elsewhere."""
+    t = np.zeros((NUM_JOINTS, len(CONTROLLED)))
+    for col, (left, right) in enumerate(zip(CONTROLLED, MIRRORED)):
+        t[left, col] = 1.0
+        t[right, col] = 1.0
+    return t
+
+
+class Indices(NamedTuple):
+    """Names resolved to indices (NumPy, static), in the spec's numbering unless noted.
+
+    qpos_adr, dof_adr:  (17,) qpos / qvel addresses of J0…J16
+    q5_qpos, q5_dof:    (5,) addresses of the controlled joints J1, J3, J8, J9, J10
+    root_qpos, root_dof: first qpos / qvel address of the torso's free joint
+    act_joint:          (nu,) the joint number Jk driven by actuator i (ctrl = target[act_joint])
+    act5:               (5,) actuator indices of the controlled joints (the paper's u, eq. 28)
+    mirror:             (17, 5) the mirroring matrix T of §4
+    controlled_mask:    (17,) 1.0 on the ten joints that T drives, 0.0 on the seven others
+    body:               (18,) MuJoCo body ids of L0…L17
+    floor_slots:        (4, S) MJX contact slots between the floor and L0, L1, L12, L17, padded
+                        by repeating a slot of the same body (the raw flag takes a minimum)
+    head_pos:           (3,) L1's position in L0's frame (body_pos)
+    neck_pos, neck_axis: (3,) J0's anchor and axis in L1's frame
+    head_ipos:          (3,) L1's COM in its own frame
+    """
+
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+    q5_qpos: np.ndarray
+    q5_dof: np.ndarray
+    root_qpos: int
+    root_dof: int
+    act_joint: np.ndarray
+    act5: np.ndarray
+    mirror: np.ndarray
+    controlled_mask: np.ndarray
+    body: np.ndarray
+    floor_slots: np.ndarray
+    head_pos: np.ndarray
+    neck_pos: np.ndarray
+    neck_axis: np.ndarray
+    head_ipos: np.ndarray
+
+
+class Physics(NamedTuple):
+    """The compiled C model, the MJX model (``impl='jax'``) and the resolved indices."""
+
+    mj_model: mujoco.MjModel
+    mjx_model: mjx.Model
+    idx: Indices
+
+
+def load_model(cfg: HumanoidConfig) -> mujoco.MjModel:
+    """Compile ``humanoid.xml`` and apply the configuration's physics flags (§5, §6.2).
+
+    kp, kd, torque_limit → every actuator (gain kp, bias (0, −kp, −kd), force range ±limit);
+    pd_integration → integrator (implicit: ``implicitfast``, explicit: ``Euler``); physics_dt,
+    solver, solver_iterations, ls_iterations → options; friction (sliding) and
+    contact_timeconst (solref[0]) → every geom; self_collision 'none' keeps only the floor pairs
+    (robot geoms get conaffinity 0, so robot–robot masks vanish and robot–floor masks stay).
+    """
+    m = mujoco.MjModel.from_xml_path(str(XML_PATH))
+    m.opt.timestep = cfg.physics_dt
+    m.opt.gravity[:] = (0.0, 0.0, -9.8)
+    m.opt.integrator = (mujoco.mjtIntegrator.mjINT_IMPLICITFAST if cfg.pd_integration == "implicit"
+                        else mujoco.mjtIntegrator.mjINT_EULER)
+    m.opt.solver = (mujoco.mjtSolver.mjSOL_NEWTON if cfg.solver == "newton"
+                    else mujoco.mjtSolver.mjSOL_CG)
+    m.opt.iterations = cfg.solver_iterations
+    m.opt.ls_iterations = cfg.ls_iterations
+    m.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    m.actuator_gainprm[:, 0] = cfg.kp
+    m.actuator_biasprm[:, 0] = 0.0
+    m.actuator_biasprm[:, 1] = -cfg.kp
+    m.actuator_biasprm[:, 2] = -cfg.kd
+    m.actuator_forcelimited[:] = 1
+    m.actuator_forcerange[:] = (-cfg.torque_limit, cfg.torque_limit)
+    m.actuator_ctrllimited[:] = 0
+    m.geom_friction[:, 0] = cfg.friction
+    m.geom_solref[:, 0] = cfg.contact_timeconst
+    if cfg.self_collision == "none":
+        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+        robot = np.arange(m.ngeom) != floor
+        m.geom_conaffinity[robot] = 0
+        m.geom_contype[:] = 1
+        m.geom_conaffinity[floor] = 1
+    return m
+
+
+def _id(m: mujoco.MjModel, obj, name: str) -> int:
+    i = mujoco.mj_name2id(m, obj, name)
+    if i < 0:
+        raise ValueError(f"humanoid.xml: no {obj.name} named {name!r}")
+    return i
+
+
+def contact_slot_geoms(mx: mjx.Model) -> np.ndarray:
+    """(ncon, 2) geom ids of every MJX-JAX contact slot.
+
+    The slot layout of ``mjx.collision`` is static: it depends only on the model (its geom pairs
+    grouped by collision function, each pair repeated by the function's contact count). We read
+    it by jitting a function that returns only ``contact.geom``; XLA folds everything else away.
+    """
+    d = mjx.make_data(mx, impl="jax")
+    geom = jax.jit(lambda m_, d_: mjx.collision(m_, d_)._impl.contact.geom)(mx, d)
+    return np.asarray(geom)
+
+
+def make_indices(m: mujoco.MjModel, slot_geoms: np.ndarray) -> Indices:
+    """Resolve the names of :data:`BODY_NAMES`, :data:`JOINT_NAMES`, … to index arrays."""
+    jnt = np.array([_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES])
+    body = np.array([_id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in BODY_NAMES])
+    act = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
+    root = _id(m, mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
+    floor = _id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    if m.nu != NUM_JOINTS or sorted(act) != list(range(m.nu)):
+        raise ValueError("humanoid.xml: expected exactly one actuator per joint")
+    if np.any(m.actuator_trnid[act, 0] != jnt):
+        raise ValueError("humanoid.xml: actuator Ak must drive joint Jk")
+    act_joint = np.empty(m.nu, np.int64)
+    act_joint[act] = np.arange(NUM_JOINTS)  # actuator act[k] drives Jk
+
+    # floor contact slots of each touch body: slots whose pair is (floor, a geom of that body)
+    slot_geoms = np.asarray(slot_geoms)
+    is_floor = (slot_geoms == floor).any(axis=1)
+    other = np.where(slot_geoms[:, 0] == floor, slot_geoms[:, 1], slot_geoms[:, 0])
+    slots = []
+    for link in TOUCH_LINKS:
+        s = np.nonzero(is_floor & (m.geom_bodyid[other] == body[link]))[0]
+        if s.size == 0:
+            raise ValueError(f"no floor contact slot for {BODY_NAMES[link]}")
+        slots.append(s)
+    width = max(s.size for s in slots)
+    floor_slots = np.stack([np.concatenate([s, np.full(width - s.size, s[0])]) for s in slots])
+
+    head, torso, neck = body[1], body[0], jnt[0]
+    if m.body_parentid[head] != torso or m.body_jntnum[head] != 1 or m.body_jntadr[head] != neck:
+        raise ValueError("humanoid.xml: L1 must hang from L0 by J0 alone")
+    if not np.allclose(m.body_quat[head], (1, 0, 0, 0)):
+        raise ValueError("humanoid.xml: L1's body frame must have identity orientation")
+    return Indices(
+        qpos_adr=m.jnt_qposadr[jnt].copy(), dof_adr=m.jnt_dofadr[jnt].copy(),
+        q5_qpos=m.jnt_qposadr[jnt[list(CONTROLLED)]].copy(),
+        q5_dof=m.jnt_dofadr[jnt[list(CONTROLLED)]].copy(),
+        root_qpos=int(m.jnt_qposadr[root]), root_dof=int(m.jnt_dofadr[root]),
+        act_joint=act_joint, act5=act[list(CONTROLLED)].copy(),
+        mirror=mirror_matrix(), controlled_mask=(mirror_matrix().sum(axis=1) > 0).astype(float),
+        body=body, floor_slots=floor_slots,
+        head_pos=m.body_pos[head].copy(), neck_pos=m.jnt_pos[neck].copy(),
+        neck_axis=m.jnt_axis[neck].copy(), head_ipos=m.body_ipos[head].copy())
+
+
+def make_physics(cfg: HumanoidConfig) -> Physics:
+    """Build the C model, the MJX model (``impl='jax'``, once) and the index arrays.
+
+    For a bare throughput benchmark: ``phys = make_physics(cfg)``, ``d = initial_data(phys)``,
+    then :func:`physics_tick` (or ``jax.jit(jax.vmap(lambda d: mjx.step(phys.mjx_model, d)))``).
+    """
+    m = load_model(cfg)
+    mx = mjx.put_model(m, impl="jax")
+    return Physics(m, mx, make_indices(m, contact_slot_geoms(mx)))
+
+
+def physics_tick(mx: mjx.Model, d: mjx.Data, ctrl, substeps: int) -> mjx.Data:
+    """``substeps`` bare ``mjx.step`` calls under a constant ctrl (nu,), one world, in one
+    ``lax.scan``: the baseline of the throughput comparison (the task's tick adds only flag and
+    reward arithmetic to this). Batch it at the top: ``jax.jit(jax.vmap(partial(physics_tick,
+    phys.mjx_model, substeps=25), in_axes=(0, 0)))``."""
+    d = d.replace(ctrl=ctrl)
+    return jax.lax.scan(lambda d_, _: (mjx.step(mx, d_), None), d, None, length=substeps)[0]
+
+
+def initial_data(phys: Physics) -> mjx.Data:
+    """The standing pose at rest (§3.5): qpos0 of the XML, i.e. all joints 0, torso COM at
+    (0, 0, 0.242095), orientation (1, 0, 0, 0); zero velocities and controls."""
+    return mjx.make_data(phys.mjx_model, impl="jax")
+
+
+# --------------------------------------------------------------------------------------------
+# Small kinematics of the state vector and the head (pure, one world)
+# --------------------------------------------------------------------------------------------
+
+
+def quat_rotate(quat, v):
+    """R(quat)·v for a unit quaternion (w, x, y, z), body → world; shapes (4,), (3,) → (3,)."""
+    w, u = quat[0], quat[1:]
+    t = 2.0 * jnp.cross(u, v)
+    return v + w * t + jnp.cross(u, t)
+
+
+def world_angular_velocity(quat, omega_local):
+    """ω_world = R(quat)·ω_local (§8): the free joint's qvel[3:6] is in the body frame."""
+    return quat_rotate(quat, omega_local)
+
+
+def _axis_rotate(axis, angle, v):
+    """Rodrigues: rotation of v about the unit axis by angle."""
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    return v * c + jnp.cross(axis, v) * s + axis * jnp.dot(axis, v) * (1.0 - c)
+
+
+def head_com(idx: Indices, qpos, qvel):
+    """The head (L1) COM c1 and its world velocity ċ1 from qpos, qvel; shapes (3,), (3,).
+
+    The same kinematics as MuJoCo's (xipos[head], and the linear part of the COM velocity) for
+    the chain world → free joint → L0 → J0 → L1: with p0, R0 the torso pose, b the head's body
+    position, a, u the neck anchor and axis in the head frame, q0 the neck angle:
+    anchor = p0 + R0·(b + a), c1 = anchor + R0·Rot(u, q0)·(ipos − a),
+    ċ1 = v0 + ω0 × (c1 − p0) + (R0·u·q̇0) × (c1 − anchor), ω0 = R0·ω_local.
+    Used on the post-step qpos/qvel (the spec's reference semantics for head quantities).
+    """
+    dtype = qpos.dtype
+    b, a, u, ip = (jnp.asarray(x, dtype) for x in (idx.head_pos, idx.neck_pos, idx.neck_axis,
+                                                   idx.head_ipos))
+    r, dr = idx.root_qpos, idx.root_dof
+    p0, quat0 = qpos[r:r + 3], qpos[r + 3:r + 7]
+    v0, w_local = qvel[dr:dr + 3], qvel[dr + 3:dr + 6]
+    q0, dq0 = qpos[idx.qpos_adr[0]], qvel[idx.dof_adr[0]]
+    anchor = p0 + quat_rotate(quat0, b + a)
+    c1 = anchor + quat_rotate(quat0, _axis_rotate(u, q0, ip - a))
+    w0 = quat_rotate(quat0, w_local)
+    w_neck = quat_rotate(quat0, u) * dq0
+    c1_dot = v0 + jnp.cross(w0, c1 - p0) + jnp.cross(w_neck, c1 - anchor)
+    return c1, c1_dot
+
+
+def state_vector(idx: Indices, qpos, qvel):
+    """The 21-D state x of eq. 27 (§8): (c0z, quat (w,x,y,z), q1…q5, ċ0 (world), ω (world),
+    q̇1…q̇5); torso quantities of the free joint (its body frame is the torso COM)."""
+    r, dr = idx.root_qpos, idx.root_dof
+    quat = qpos[r + 3:r + 7]
+    return jnp.concatenate([
+        qpos[r + 2:r + 3], quat, qpos[idx.q5_qpos],
+        qvel[dr:dr + 3], world_angular_velocity(quat, qvel[dr + 3:dr + 6]), qvel[idx.q5_dof]])
+
+
+def control_targets(idx: Indices, q17, ref, mode):
+    """The 17 PD targets of a tick, in joint order J0…J16 (§4, §9, §11.2).
+
+    ref (5,) is the target of q1…q5, mirrored by T. ``mode`` (int32) bit 0: the 7 uncontrolled
+    joints get target 0 (clear, 'hold_zero') or their current angle q17 at the tick start
+    (set, 'free'). Bit 1 (value 2, own re-reference): ref is read as C_p(x) + Δq and every driven
+    joint j gets q_j + (T·Δq)_j — its own current angle plus the displacement, the original's
+    per-tick grid command; without bit 1 the mirrored joints get the left side's value T·ref.
+    """
+    t = jnp.asarray(idx.mirror, q17.dtype)
+    ctl = jnp.asarray(idx.controlled_mask, q17.dtype)
+    free = (mode & 1) == 1
+    own = (mode & 2) == 2
+    driven = jnp.where(own, ctl * q17 + t @ (ref - q17[jnp.asarray(CONTROLLED)]), t @ ref)
+    rest = jnp.where(free, q17, jnp.zeros_like(q17)) * (1.0 - ctl)
+    return driven + rest
