@@ -148,7 +148,13 @@ class WorldProgram:
             q_now = task.observe(env)[c_p]
             ref = asets.step_reference(s.plan, i, q_now, st.dt, st.reference_offset)
             env_next, out = task.step(env, ref, s.plan.mode)
-            env = jax.tree.map(lambda a, b: jnp.where(running, a, b), env_next, env)
+            if self.steps_per_slot == 1:
+                # one step per slot: a live world's action is always running, so no select over
+                # the (large, for MJX) environment state; a finished world simply keeps moving
+                # (its rewards and events are masked below and it takes no more decisions)
+                env = env_next
+            else:
+                env = jax.tree.map(lambda a, b: jnp.where(running, a, b), env_next, env)
             r = r + jnp.where(running, out.reward, 0.0).astype(r.dtype)
             term = term | (running & out.terminal)
             trunc = trunc | (running & out.truncated)
