@@ -258,7 +258,7 @@ def load_result(path: str) -> RunResult:
 def _atomic_savez(path: str, arrays: dict) -> None:
     tmp = path + ".tmp"
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez_compressed(f, **arrays)
     os.replace(tmp, path)
 
 
@@ -366,6 +366,23 @@ class _Progress:
             self.stream.flush()
 
 
+def world_mesh(devices=None):
+    """A one-axis ``Mesh`` named 'worlds' over ``devices`` (a list, or "all" for every device
+    of this process); None for a single device (no sharding)."""
+    if devices is None:
+        return None
+    if isinstance(devices, str):
+        if devices != "all":
+            raise ValueError(f"devices: got {devices!r}; expected 'all', a list of devices or None")
+        devices = jax.devices()
+    devices = list(devices)
+    if not devices:
+        raise ValueError("devices: empty list")
+    if len(devices) == 1:
+        return None
+    return jax.sharding.Mesh(np.array(devices), (WORLD_AXIS,))
+
+
 def _bucket(live: int, current: int, multiple: int, minimum: int) -> int:
     """The batch size for ``live`` worlds: shrink (to a power of two, a multiple of
     ``multiple``, at least ``minimum``) only once at most half of the current batch is live."""
@@ -391,7 +408,7 @@ def _scatter(full, batch, positions, keep) -> None:
 def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         slots_per_chunk: int = 1000, resume: bool = True, progress: bool = True,
         max_chunks: int | None = None, checkpoint_every: int = 1, compact: bool = True,
-        min_batch: int = 16, batch_multiple: int = 1) -> RunResult:
+        min_batch: int = 16, batch_multiple: int = 1, devices=None) -> RunResult:
     """Run an experiment in compiled chunks until every world has completed its episodes.
 
     With ``out_dir``: ``<name>.npz`` (per-world, per-episode arrays) and ``<name>.json``
@@ -403,17 +420,24 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     Worlds finish at different times (episodes differ in length). With ``compact``, once at
     most half of the batch is still running, the running worlds are gathered into a smaller batch
     (a power of two ≥ ``min_batch``, a multiple of ``batch_multiple``; one more compile per size),
-    so finished worlds stop costing time. Where each world sits in the batch is kept in the checkpoint, so a
-    resumed run continues with the same batch.
+    so finished worlds stop costing time. Where each world sits in the batch is kept in the
+    checkpoint, so a resumed run continues with the same batch.
+
+    ``devices`` (a list of JAX devices, or ``"all"`` for every device of this process): the world
+    axis is sharded over them with ``jax.sharding`` (a one-axis Mesh, ``NamedSharding`` of the
+    batch axis; shared data replicated) and XLA partitions the program. The batch is padded to a
+    multiple of the device count with inert copies that are never written back; every batch size
+    stays a multiple of it. Results equal those of one device (see ``dcob_jax.numerics``).
     """
     if isinstance(slots_per_chunk, bool) or not isinstance(slots_per_chunk, (int, np.integer)) or slots_per_chunk < 1:
         raise ValueError(f"slots_per_chunk: got {slots_per_chunk!r}; expected a positive integer")
     if isinstance(batch_multiple, bool) or not isinstance(batch_multiple, (int, np.integer)) or batch_multiple < 1:
         raise ValueError(f"batch_multiple: got {batch_multiple!r}; expected a positive integer")
-    if exp.worlds.size % batch_multiple:
-        raise ValueError(f"batch_multiple: {exp.worlds.size} worlds are not a multiple of "
-                         f"{batch_multiple}")
     program, w = exp.program, exp.worlds
+    mesh = world_mesh(devices)
+    n_dev = 1 if mesh is None else mesh.size
+    batch_multiple = int(np.lcm(batch_multiple, n_dev))
+    min_batch = max(int(min_batch), batch_multiple)
     inputs = jax.tree.map(np.asarray, exp.device_inputs())
     fp = fingerprint(exp, slots_per_chunk)
     paths = None
@@ -425,8 +449,10 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     t0 = time.perf_counter()
     full = jax.tree.map(lambda a: np.array(a),  # host copy of every world's state
                         jax.device_get(batched_init(program)(*inputs, exp.shared)))
-    positions = np.arange(w.size)
-    is_pad = np.zeros(w.size, bool)
+    # the initial batch: every world, padded (with inert copies of world 0) to a multiple
+    n_pad = (-w.size) % batch_multiple
+    positions = np.concatenate([np.arange(w.size), np.zeros(n_pad, np.int64)])
+    is_pad = np.arange(w.size + n_pad) >= w.size
     chunks_done, resumed_from, prior_run_s = 0, None, 0.0
     if paths and resume and os.path.exists(paths["ckpt"]):
         with np.load(paths["ckpt"], allow_pickle=False) as z:
@@ -451,15 +477,21 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
             compile_s += time.perf_counter() - tc
         return compiled[b]
 
+    batched_sh = None if mesh is None else jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(WORLD_AXIS))
+    shared = exp.shared if mesh is None else jax.device_put(
+        exp.shared, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+
     def load_batch():
-        st = jax.device_put(_gather(full, positions))
-        return st, jax.device_put(_gather(inputs[1], positions)), jax.device_put(_gather(inputs[2], positions))
+        put = (lambda t: jax.device_put(t)) if mesh is None else (lambda t: jax.device_put(t, batched_sh))
+        return (put(_gather(full, positions)), put(_gather(inputs[1], positions)),
+                put(_gather(inputs[2], positions)))
 
     state, hyper_b, aset_b = load_batch()
     total = w.size * program.episodes
     bar = _Progress(total, name, progress)
     info = dict(metadata=exp.metadata, environment=environment_info(), fingerprint=fp,
-                slots_per_chunk=slots_per_chunk, init_s=init_s, resumed_from_chunk=resumed_from)
+                slots_per_chunk=slots_per_chunk, init_s=init_s, resumed_from_chunk=resumed_from,
+                devices=n_dev)
     run_s = prior_run_s
     slots_run = []  # (batch size, chunks) as the batch shrinks
     bar.update(int(full.n_eps.sum()), chunks_done)
@@ -472,13 +504,13 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         if b_new < b:
             _scatter(full, jax.device_get(state), positions, ~is_pad)
             live_idx = positions[live_b]
-            spare = np.flatnonzero(~np.isin(np.arange(w.size), live_idx))[0]  # a frozen world
+            spare = np.flatnonzero(~np.isin(np.arange(w.size), live_idx))[0]  # a finished world
             positions = np.concatenate([live_idx, np.full(b_new - live_idx.size, spare)])
             is_pad = np.arange(b_new) >= live_idx.size
             state, hyper_b, aset_b = load_batch()
-        fn = chunk_for(positions.shape[0], (state, hyper_b, aset_b, exp.shared))
+        fn = chunk_for(positions.shape[0], (state, hyper_b, aset_b, shared))
         tr = time.perf_counter()
-        state = fn(state, hyper_b, aset_b, exp.shared)
+        state = fn(state, hyper_b, aset_b, shared)
         n_eps_b = np.asarray(jax.device_get(state.n_eps))  # syncs
         run_s += time.perf_counter() - tr
         chunks_done += 1
