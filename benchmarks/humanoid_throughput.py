@@ -1,0 +1,195 @@
+"""The humanoid throughput study (issue: MJX humanoid): bare batched ``mjx.step`` of our model
+versus the full training pipeline at the same batch, what each simulation knob buys, and how far
+a coarser physics step drifts. One JSON line per measurement (compile time apart).
+
+    python benchmarks/humanoid_throughput.py scaling --batches 1,32,256,1024,4096,16384
+    python benchmarks/humanoid_throughput.py knobs --batch 1024
+    python benchmarks/humanoid_throughput.py drift
+
+* ``scaling``: bare = a ``lax.scan`` over control ticks, each the task's 25 physics substeps of
+  ``vmap(mjx.step)`` under fixed random mirrored targets; pipeline = the runner's compiled chunk
+  of the crawl learner (DCOB worlds, decisions, Q(λ) updates, rewards, contact filter) over the
+  same number of ticks. Physics steps/s = worlds × ticks × 25 / run time.
+* ``knobs``: the bare tick under floor-only contacts, fewer solver iterations, CG, and physics
+  steps of 0.5 ms and 1 ms (fewer substeps per 5-ms tick).
+* ``drift``: one open-loop command sequence (random-motion references recorded at 0.2 ms) is
+  replayed at 0.5 ms and 1 ms; deviation of joint angles and torso pose from the 0.2 ms run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from common import compile_aot, emit, time_call
+
+from dcob_jax.config import humanoid_config
+from dcob_jax.humanoid import env as henv
+from dcob_jax.humanoid import model as hm
+
+
+def _random_targets(key, batch, ticks, phys):
+    lo, hi = (np.array([phys.mj_model.jnt_range[phys.mj_model.joint(hm.JOINT_NAMES[j]).id][k]
+                        for j in hm.CONTROLLED]) for k in (0, 1))
+    q5 = jax.random.uniform(key, (ticks, batch, 5), minval=0.3 * lo, maxval=0.3 * hi)
+    t = jnp.asarray(hm.mirror_matrix(), jnp.float32)
+    act_joint = jnp.asarray(phys.idx.act_joint)
+    return jnp.einsum("jk,tbk->tbj", t, q5)[..., act_joint]  # (ticks, B, nu) in actuator order
+
+
+def bare_program(phys, substeps):
+    tick = jax.vmap(functools.partial(hm.physics_tick, phys.mjx_model, substeps=substeps))
+
+    def run(d, ctrls):
+        return jax.lax.scan(lambda d, c: (tick(d, c), None), d, ctrls)[0]
+
+    return jax.jit(run)
+
+
+def measure_bare(cfg, batch, ticks, repeats, tag, out):
+    phys = hm.make_physics(cfg)
+    d0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), hm.initial_data(phys))
+    ctrls = _random_targets(jax.random.PRNGKey(0), batch, ticks, phys)
+    compiled, compile_s = compile_aot(bare_program(phys, cfg.substeps), d0, ctrls)
+    med, times = time_call(compiled, d0, ctrls, repeats=repeats)
+    steps = batch * ticks * cfg.substeps
+    return emit(dict(bench="humanoid_bare", tag=tag, batch=batch, ticks=ticks,
+                     substeps=cfg.substeps, physics_dt=cfg.physics_dt,
+                     self_collision=cfg.self_collision, solver=cfg.solver,
+                     iterations=cfg.solver_iterations, ls_iterations=cfg.ls_iterations,
+                     compile_s=compile_s, run_s_median=med, run_s_all=times,
+                     physics_steps_per_s=steps / med,
+                     us_per_batched_step=med / (ticks * cfg.substeps) * 1e6,
+                     sim_seconds_per_s=batch * ticks * cfg.tick_s / med), out)
+
+
+def measure_pipeline(cfg, batch, ticks, repeats, bf, out, action_sets=("DCOB",)):
+    from dcob_jax import runner
+    from dcob_jax.experiments import humanoid_experiment
+
+    n_sets = len(action_sets)
+    exp = humanoid_experiment(cfg, action_sets=action_sets, seeds=max(1, batch // n_sets),
+                              episodes=4, bf=bf)
+    keys, h, a = exp.device_inputs()
+    st0 = jax.block_until_ready(runner.batched_init(exp.program)(keys, h, a, exp.shared))
+    chunk = runner.batched_chunk(exp.program, ticks, donate=False)
+    compiled, compile_s = compile_aot(chunk, st0, h, a, exp.shared)
+    st1 = compiled(st0, h, a, exp.shared)
+    med, times = time_call(compiled, st0, h, a, exp.shared, repeats=repeats, warmup=0)
+    w = exp.worlds.size
+    decisions = int(np.asarray(st1.ep_actions).sum() + np.asarray(st1.ep_decisions).sum()
+                    - np.asarray(st0.ep_decisions).sum())
+    steps = w * ticks * cfg.substeps
+    return emit(dict(bench="humanoid_pipeline", action_sets=list(action_sets), batch=w,
+                     ticks=ticks, substeps=cfg.substeps, self_collision=cfg.self_collision,
+                     num_actions=exp.bundle.max_actions, num_bfs=exp.program.num_features,
+                     compile_s=compile_s, run_s_median=med, run_s_all=times,
+                     physics_steps_per_s=steps / med, decisions=decisions,
+                     decisions_per_s=decisions / med,
+                     us_per_batched_step=med / (ticks * cfg.substeps) * 1e6,
+                     diverged=int(np.asarray(st1.diverged).sum())), out)
+
+
+def scaling(args):
+    cfg = humanoid_config("crawl", args.preset)
+    for b in (int(x) for x in args.batches.split(",")):
+        measure_bare(cfg, b, args.ticks, args.repeats, "scaling", args.out)
+        if args.bf:
+            measure_pipeline(cfg, b, args.ticks, args.repeats, args.bf, args.out)
+
+
+def knobs(args):
+    base = humanoid_config("crawl", args.preset)
+    variants = [
+        ("default", {}),
+        ("floor_only", dict(self_collision="none")),
+        ("newton_it4_ls4", dict(solver_iterations=4, ls_iterations=4)),
+        ("newton_it1_ls1", dict(solver_iterations=1, ls_iterations=1)),
+        ("cg", dict(solver="cg")),
+        ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
+        ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
+        ("floor_only_dt_1ms", dict(self_collision="none", physics_dt=0.001, substeps=5)),
+    ]
+    only = set(args.variants.split(",")) if args.variants else None
+    for tag, over in variants:
+        if only and tag not in only:
+            continue
+        cfg = dataclasses.replace(base, **over)
+        measure_bare(cfg, args.batch, args.ticks, args.repeats, tag, args.out)
+
+
+def drift(args):
+    """Replay one open-loop reference sequence at coarser physics steps; compare trajectories."""
+    from dcob_jax.humanoid import random_motion as rm
+
+    base = humanoid_config("crawl", args.preset)
+    ticks = int(round(args.seconds / base.tick_s))
+    col = rm.make_collector(base, ticks)
+    keys = jax.random.split(jax.random.PRNGKey(args.seed), args.episodes)
+    xs_ref, us, _ = col(keys)  # references recorded at 0.2 ms (feedback moves → fixed sequence)
+
+    def replay(cfg):
+        phys = hm.make_physics(cfg)
+        task = henv.make_task(cfg, phys)
+
+        def episode(refs):
+            def tick(env, ref):
+                x = task.observe(env)
+                env, _ = task.step(env, ref, jnp.zeros((), jnp.int32))
+                return env, x
+            env, xs = jax.lax.scan(tick, task.reset(None), refs)
+            return jnp.concatenate([xs, task.observe(env)[None]], 0)
+        return jax.jit(jax.vmap(episode))(us)
+
+    ref = np.asarray(replay(base))
+    # the replay at 0.2 ms reproduces the recording (a check of the replay itself)
+    same = float(np.max(np.abs(ref - np.asarray(xs_ref))))
+    for tag, over in [("dt_0.2ms", {}), ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
+                      ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
+                      ("floor_only", dict(self_collision="none"))]:
+        cfg = dataclasses.replace(base, **over)
+        xs = ref if not over else np.asarray(replay(cfg))
+        rec = dict(bench="humanoid_drift", tag=tag, physics_dt=cfg.physics_dt,
+                   self_collision=cfg.self_collision, episodes=args.episodes,
+                   seconds=args.seconds, replay_vs_recording_max_abs=same)
+        for horizon in (0.5, 1.0, 2.0, args.seconds):
+            n = min(ticks, int(round(horizon / base.tick_s)))
+            dq = np.abs(xs[:, : n + 1, 5:10] - ref[:, : n + 1, 5:10])
+            dz = np.abs(xs[:, : n + 1, 0] - ref[:, : n + 1, 0])
+            quat_dot = np.abs(np.sum(xs[:, : n + 1, 1:5] * ref[:, : n + 1, 1:5], -1)).clip(0, 1)
+            dang = 2 * np.degrees(np.arccos(quat_dot))
+            rec[f"h{horizon:g}s"] = dict(
+                joint_rms_rad=float(np.sqrt(np.mean(dq ** 2))), joint_max_rad=float(dq.max()),
+                torso_z_max_m=float(dz.max()), torso_tilt_max_deg=float(dang.max()),
+                torso_tilt_median_final_deg=float(np.median(dang[:, -1])))
+        emit(rec, args.out)
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("what", choices=["scaling", "knobs", "drift"])
+    p.add_argument("--preset", default="paper")
+    p.add_argument("--batches", default="1,32,256,1024,4096,16384")
+    p.add_argument("--batch", type=int, default=1024)
+    p.add_argument("--variants", default="")
+    p.add_argument("--ticks", type=int, default=40)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--bf", default=None, help="BF file for the pipeline runs (scaling)")
+    p.add_argument("--episodes", type=int, default=16)
+    p.add_argument("--seconds", type=float, default=4.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None)
+    args = p.parse_args()
+    dict(scaling=scaling, knobs=knobs, drift=drift)[args.what](args)
+
+
+if __name__ == "__main__":
+    t = time.time()
+    main()
+    print(f"# total {time.time() - t:.0f} s", flush=True)
