@@ -160,11 +160,11 @@ def parse_action_set_names(names: Sequence[str], *, allowed: str) -> list[str]:
 class ActionSetParams(NamedTuple):
     """The traced parameters of one action set (stack them for several sets).
 
+    set_index:     int32, the set's row in ActionData.tables
     is_dcob:       bool, DCOB (True) or a table set (radial, grid)
     num_actions:   int32, valid actions are 0 … num_actions − 1
     intervals:     (I_max,) DCOB interval factors g (padded with the last one)
     num_intervals: int32, |I|
-    table:         (A_max, P) constant per action: u (radial) or Δq (grid)
     table_steps:   int32, fixed duration of a table action
     table_base:    1.0 to add C_p(x(t_n)) at the action start (grid 'fixed'), else 0.0
     table_rel:     1.0 to add C_p(x(t)) at every step (grid 'per_tick'), else 0.0
@@ -172,11 +172,11 @@ class ActionSetParams(NamedTuple):
     dcob_mode:     int32, the task command mode for DCOB actions
     """
 
+    set_index: jnp.ndarray
     is_dcob: jnp.ndarray
     num_actions: jnp.ndarray
     intervals: jnp.ndarray
     num_intervals: jnp.ndarray
-    table: jnp.ndarray
     table_steps: jnp.ndarray
     table_base: jnp.ndarray
     table_rel: jnp.ndarray
@@ -184,14 +184,17 @@ class ActionSetParams(NamedTuple):
     dcob_mode: jnp.ndarray
 
 
-class DCOBGeometry(NamedTuple):
-    """What DCOB needs of the basis set at every decision (shared by all worlds of a run).
+class ActionData(NamedTuple):
+    """Run-level data of the action sets, shared by all worlds (not batched).
 
-    mu: (K, D) BF centres; d_n: (K,) nearest-BF distances of eqs. 8–9.
+    mu:     (K, D) BF centres (DCOB targets)
+    d_n:    (K,) nearest-BF distances of eqs. 8–9
+    tables: (S, A_max, P) the constant of every table action: u (radial) or Δq (grid), per set
     """
 
     mu: jnp.ndarray
     d_n: jnp.ndarray
+    tables: jnp.ndarray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,6 +214,7 @@ class ActionSetBundle:
 
     names: tuple[str, ...]
     params: ActionSetParams  # leaves stacked over the sets, NumPy
+    tables: np.ndarray  # (S, A_max, P)
     num_actions: tuple[int, ...]
     max_actions: int  # A_max: the padded number of actions (rows of θ)
     max_steps: int  # a bound on any action's duration in steps
@@ -234,9 +238,9 @@ def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.n
     sizes = [num_actions(s, k) for s in specs]
     a_max = max(sizes)
     i_max = max([len(s.intervals) for s in specs if isinstance(s, DCOBSet)] or [1])
-    rows = []
+    rows, tables = [], []
     max_steps = 1
-    for spec, n in zip(specs, sizes):
+    for s_idx, (spec, n) in enumerate(zip(specs, sizes)):
         table = np.zeros((a_max, p))
         intervals = np.ones(i_max)
         n_int, steps, base, rel, tmode = 1, 1, 0.0, 0.0, 0
@@ -261,13 +265,15 @@ def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.n
         if not isinstance(spec, DCOBSet):
             tmode = int(table_mode_of(spec)) if table_mode_of is not None else 0
             max_steps = max(max_steps, steps)
+        tables.append(table)
         rows.append(ActionSetParams(
-            is_dcob=np.bool_(isinstance(spec, DCOBSet)), num_actions=np.int32(n),
-            intervals=intervals, num_intervals=np.int32(n_int), table=table,
+            set_index=np.int32(s_idx), is_dcob=np.bool_(isinstance(spec, DCOBSet)),
+            num_actions=np.int32(n), intervals=intervals, num_intervals=np.int32(n_int),
             table_steps=np.int32(steps), table_base=np.float64(base), table_rel=np.float64(rel),
             table_mode=np.int32(tmode), dcob_mode=np.int32(dcob_mode)))
     stacked = ActionSetParams(*(np.stack(leaves) for leaves in zip(*rows)))
-    return ActionSetBundle(tuple(s.name for s in specs), stacked, tuple(sizes), a_max, max_steps)
+    return ActionSetBundle(tuple(s.name for s in specs), stacked, np.stack(tables), tuple(sizes),
+                           a_max, max_steps)
 
 
 # --------------------------------------------------------------------------------------------
@@ -275,7 +281,7 @@ def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.n
 # --------------------------------------------------------------------------------------------
 
 
-def dcob_plan(geom: DCOBGeometry, params: ActionSetParams, statics: ActionStatics, x, phi, a):
+def dcob_plan(geom: ActionData, params: ActionSetParams, statics: ActionStatics, x, phi, a):
     """Set up DCOB action a at state x (eqs. 4–12); phi = φ(x) for D_n."""
     c_p = jnp.asarray(statics.c_p)
     k = a // params.num_intervals
@@ -294,10 +300,10 @@ def dcob_plan(geom: DCOBGeometry, params: ActionSetParams, statics: ActionStatic
     return ActionPlan(coef, t_eff, n, jnp.zeros((), coef.dtype), params.dcob_mode)
 
 
-def table_plan(params: ActionSetParams, statics: ActionStatics, x, a):
+def table_plan(geom: ActionData, params: ActionSetParams, statics: ActionStatics, x, a):
     """Set up a radial (eq. 26) or grid (eqs. 34–35) action a at state x."""
     q0 = x[jnp.asarray(statics.c_p)]
-    value = params.table[a] + params.table_base * q0
+    value = geom.tables[params.set_index, a].astype(q0.dtype) + params.table_base * q0
     zeros = jnp.zeros_like(value)
     coef = jnp.stack([value, zeros, zeros, zeros])
     dtype = coef.dtype
@@ -305,10 +311,10 @@ def table_plan(params: ActionSetParams, statics: ActionStatics, x, a):
                       params.table_rel.astype(dtype), params.table_mode)
 
 
-def plan_action(geom: DCOBGeometry, params: ActionSetParams, statics: ActionStatics, x, phi, a):
+def plan_action(geom: ActionData, params: ActionSetParams, statics: ActionStatics, x, phi, a):
     """The plan of action a of this world's set at state x (DCOB or table, selected)."""
     p_dcob = dcob_plan(geom, params, statics, x, phi, a)
-    p_table = table_plan(params, statics, x, a)
+    p_table = table_plan(geom, params, statics, x, a)
     return ActionPlan(*(jnp.where(params.is_dcob, u, v) for u, v in zip(p_dcob, p_table)))
 
 

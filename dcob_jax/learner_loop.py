@@ -45,7 +45,7 @@ class Shared(NamedTuple):
     """Run-level data shared by all worlds (not batched)."""
 
     basis: BasisSet
-    geom: asets.DCOBGeometry
+    geom: asets.ActionData
     reset_state: Any  # the task's start state when its reset is deterministic, else None
 
 

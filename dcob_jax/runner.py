@@ -128,9 +128,9 @@ class Experiment:
         return jnp.asarray(w.keys), hyper, aset
 
 
-def make_shared(task, basis: BasisSet, d_n: np.ndarray, dtype) -> Shared:
+def make_shared(task, basis: BasisSet, d_n: np.ndarray, tables: np.ndarray, dtype) -> Shared:
     dev = to_device(basis, dtype)
-    geom = asets.DCOBGeometry(dev.mu, jnp.asarray(d_n, dtype))
+    geom = asets.ActionData(dev.mu, jnp.asarray(d_n, dtype), jnp.asarray(tables, dtype))
     reset_state = jax.jit(task.reset)(jax.random.PRNGKey(0)) if task.deterministic_reset else None
     return Shared(dev, geom, reset_state)
 
@@ -157,7 +157,7 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
                            num_actions=bundle.max_actions, num_features=basis.num_units,
                            episodes=int(episodes), steps_per_slot=int(steps_per_slot), dtype=dtype,
                            batch_axis=WORLD_AXIS if batch_axis else None, policy=policy)
-    shared = make_shared(task, basis, d_n, dtype)
+    shared = make_shared(task, basis, d_n, bundle.tables, dtype)
     meta = dict(task=task.name, task_info=task.info, action_sets=list(bundle.names),
                 num_actions=list(bundle.num_actions), max_actions=bundle.max_actions,
                 num_bfs=basis.num_units, bf_dim=basis.dim, episodes=int(episodes),
@@ -408,7 +408,8 @@ def _scatter(full, batch, positions, keep) -> None:
 def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         slots_per_chunk: int = 1000, resume: bool = True, progress: bool = True,
         max_chunks: int | None = None, checkpoint_every: int = 1, compact: bool = True,
-        min_batch: int = 16, batch_multiple: int = 1, devices=None) -> RunResult:
+        min_batch: int = 16, batch_multiple: int = 1, devices=None,
+        checkpoint: bool = True) -> RunResult:
     """Run an experiment in compiled chunks until every world has completed its episodes.
 
     With ``out_dir``: ``<name>.npz`` (per-world, per-episode arrays) and ``<name>.json``
@@ -428,6 +429,9 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     batch axis; shared data replicated) and XLA partitions the program. The batch is padded to a
     multiple of the device count with inert copies that are never written back; every batch size
     stays a multiple of it. Results equal those of one device (see ``dcob_jax.numerics``).
+
+    ``checkpoint=False`` writes only the results (for short runs whose full state, θ and the
+    trace of every world, is large); such a run cannot be resumed.
     """
     if isinstance(slots_per_chunk, bool) or not isinstance(slots_per_chunk, (int, np.integer)) or slots_per_chunk < 1:
         raise ValueError(f"slots_per_chunk: got {slots_per_chunk!r}; expected a positive integer")
@@ -526,22 +530,23 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         if paths and (chunks_done % checkpoint_every == 0):
             _scatter(full, jax.device_get(state), positions, ~is_pad)
             _write(paths, full, positions, is_pad, w, dict(info, compile_s=compile_s),
-                   chunks_done, run_s, fp)
+                   chunks_done, run_s, fp, checkpoint)
     bar.close()
     _scatter(full, jax.device_get(state), positions, ~is_pad)
     info.update(compile_s=compile_s, chunks=chunks_done, run_s=run_s,
                 slots=chunks_done * slots_per_chunk, batch_history=slots_run,
                 complete=bool(np.all((full.n_eps >= program.episodes) | full.diverged)))
     if paths:
-        _write(paths, full, positions, is_pad, w, info, chunks_done, run_s, fp)
+        _write(paths, full, positions, is_pad, w, info, chunks_done, run_s, fp, checkpoint)
     return result_from_state(full, w, info)
 
 
-def _write(paths, full, positions, is_pad, worlds, info, chunks, run_s, fp) -> None:
-    arrays = _state_arrays(full)
-    arrays.update(__fingerprint__=np.asarray(fp), __chunks__=np.asarray(chunks),
-                  __run_s__=np.asarray(run_s), __positions__=positions, __is_pad__=is_pad)
-    _atomic_savez(paths["ckpt"], arrays)
+def _write(paths, full, positions, is_pad, worlds, info, chunks, run_s, fp, checkpoint=True) -> None:
+    if checkpoint:
+        arrays = _state_arrays(full)
+        arrays.update(__fingerprint__=np.asarray(fp), __chunks__=np.asarray(chunks),
+                      __run_s__=np.asarray(run_s), __positions__=positions, __is_pad__=is_pad)
+        _atomic_savez(paths["ckpt"], arrays)
     res = result_from_state(full, worlds, info)
     save_result(paths["npz"], res)
     meta = dict(info, chunks=chunks, run_s=run_s, completed_episodes=int(res.completed.sum()),

@@ -75,7 +75,7 @@ def test_small_dcob_example():
         st = statics_of(1)
         bundle = asets.build_action_sets([asets.DCOBSet((0.075, 0.1, 0.2))], basis, d_n, st)
         p = asets.ActionSetParams(*(jnp.asarray(v[0]) for v in bundle.params))
-        geom = asets.DCOBGeometry(b.mu, jnp.asarray(d_n))
+        geom = asets.ActionData(b.mu, jnp.asarray(d_n), jnp.asarray(bundle.tables))
         plan = jax.jit(lambda a: asets.plan_action(geom, p, st, x, phi, a))
         expected_n = [1, 2, 4, 6, 8, 16, 8, 10, 21]
         expected_tf = [0.0075, 0.01, 0.02, 0.03, 0.04, 0.08, 0.04125, 0.055, 0.11]
@@ -120,10 +120,10 @@ def test_one_tick_edge_case():
         b = to_device(basis, jnp.float64)
         x = jnp.array([0.02, -0.01, 0.3, 0.4])
         phi = features(b, x)
-        geom = asets.DCOBGeometry(b.mu, jnp.asarray(d_n))
         for off, expected in [(1, (0.0, 0.0)), (0, (0.02, -0.01))]:
             st = statics_of(off)
             bundle = asets.build_action_sets([asets.DCOBSet((0.075, 0.1, 0.2))], basis, d_n, st)
+            geom = asets.ActionData(b.mu, jnp.asarray(d_n), jnp.asarray(bundle.tables))
             p = asets.ActionSetParams(*(jnp.asarray(v[0]) for v in bundle.params))
             pl = asets.plan_action(geom, p, st, x, phi, 0)
             assert int(pl.n_steps) == 1
@@ -145,7 +145,7 @@ def test_tn_bounded_by_tf_and_static_bound(reference_dat, norm):
     bundle = asets.build_action_sets([asets.DCOBSet((0.3,))], basis, d_n, st)
     p = asets.ActionSetParams(*(jnp.asarray(v[0]) for v in bundle.params))
     b = to_device(basis)
-    geom = asets.DCOBGeometry(b.mu, jnp.asarray(d_n, jnp.float32))
+    geom = asets.ActionData(b.mu, jnp.asarray(d_n, jnp.float32), jnp.asarray(bundle.tables))
 
     def one(x, a):
         phi = features(b, x)

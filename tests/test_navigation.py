@@ -86,7 +86,7 @@ def _run_open_loop(reference_dat, cfg, spec, actions, max_actions=None):
     bundle = asets.build_action_sets([spec], basis, d_n, st, table_mode_of=nav.table_mode)
     p = asets.ActionSetParams(*(jnp.asarray(v[0]) for v in bundle.params))
     b = to_device(basis, jnp.float64)
-    geom = asets.DCOBGeometry(b.mu, jnp.asarray(d_n))
+    geom = asets.ActionData(b.mu, jnp.asarray(d_n), jnp.asarray(bundle.tables))
 
     @jax.jit
     def plan(s, a):
