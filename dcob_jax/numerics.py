@@ -13,6 +13,7 @@ reductions are outside it).
 from __future__ import annotations
 
 import jax.numpy as jnp
+from jax import lax
 
 
 def _pad_pow2(x, axis: int):
@@ -34,9 +35,7 @@ def tree_sum(x, axis: int = -1):
     x = _pad_pow2(x, axis)
     while x.shape[axis] > 1:
         h = x.shape[axis] // 2
-        lo = jnp.take(x, jnp.arange(h), axis=axis)
-        hi = jnp.take(x, jnp.arange(h, 2 * h), axis=axis)
-        x = lo + hi
+        x = lax.slice_in_dim(x, 0, h, axis=axis) + lax.slice_in_dim(x, h, 2 * h, axis=axis)
     return jnp.squeeze(x, axis)
 
 
@@ -49,10 +48,11 @@ def tree_max(x, axis: int = -1):
     axis = axis % x.ndim
     while x.shape[axis] > 1:
         n = x.shape[axis]
-        h = (n + 1) // 2
-        lo = jnp.take(x, jnp.arange(h), axis=axis)
-        hi = jnp.take(x, jnp.minimum(jnp.arange(h, 2 * h), n - 1), axis=axis)
-        x = jnp.maximum(lo, hi)
+        h = n // 2
+        lo = lax.slice_in_dim(x, 0, h, axis=axis)
+        hi = lax.slice_in_dim(x, h, 2 * h, axis=axis)
+        odd = lax.slice_in_dim(x, 2 * h, n, axis=axis)  # empty unless n is odd
+        x = jnp.concatenate([jnp.maximum(lo, hi), odd], axis=axis)
     return jnp.squeeze(x, axis)
 
 

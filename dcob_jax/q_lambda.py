@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from dcob_jax.config import LearnerHyper
-from dcob_jax.numerics import matvec, prefix_sum, softmax, tree_max
+from dcob_jax.numerics import prefix_sum, softmax, tree_max
 
 
 class QLambdaState(NamedTuple):
@@ -41,8 +41,12 @@ def init(num_actions: int, num_features: int, dtype=jnp.float32) -> QLambdaState
 
 
 def q_values(theta, phi):
-    """Q(x, ·) = θ φ(x), eq. 1: (|A|, K), (K,) → (|A|,)."""
-    return matvec(theta, phi)
+    """Q(x, ·) = θ φ(x), eq. 1: (|A|, K), (K,) → (|A|,).
+
+    A plain matrix-vector product: unlike XLA's fused reductions, the dot kernel's rounding does
+    not depend on the batch around it (tests/test_runner.py checks a world alone against its batch),
+    and it is twice as fast as the fixed-order tree of :func:`dcob_jax.numerics.matvec`."""
+    return jnp.dot(theta, phi, precision=jax.lax.Precision.HIGHEST)
 
 
 def masked_max(q, valid=None):
