@@ -32,8 +32,10 @@ def controls(m, n_worlds, steps, seed=0):
     ticks = -(-steps // 25)
     q5 = rng.uniform(0.3 * lo, 0.3 * hi, size=(n_worlds, ticks, 5))
     full = np.einsum("jk,wtk->wtj", hm.mirror_matrix(), q5)
-    idx = hm.make_indices(m, np.zeros((0, 2), int))
-    ctrl = full[..., idx.act_joint]
+    # actuator i drives joint act_joint[i] (resolved by name, as the model module does)
+    act_joint = np.array([hm.JOINT_NAMES.index(m.joint(m.actuator_trnid[i, 0]).name)
+                          for i in range(m.nu)])
+    ctrl = full[..., act_joint]
     return np.repeat(ctrl, 25, axis=1)[:, :steps]
 
 

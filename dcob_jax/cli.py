@@ -1,8 +1,9 @@
 """Command-line entry points (console scripts of the package).
 
-``dcob-nav`` runs the navigation comparison of Fig. 4: every action set × seed in one batched,
-compiled program, with progress, results written as it goes (npz + JSON), resume, and a plot and
-summary at the end.
+``dcob-nav`` runs the navigation comparison of Fig. 4 and ``dcob-humanoid`` the crawl and jump
+comparisons of Figs. 6 and 8: every action set × seed in one batched, compiled program, with
+progress, results written as it goes (npz + JSON), resume, and a plot and summary at the end.
+``dcob-ngnet-em`` generates the humanoid's basis functions (:mod:`dcob_jax.bf_pipeline`).
 """
 
 from __future__ import annotations
@@ -105,10 +106,69 @@ def nav_main(argv=None) -> int:
     return 0
 
 
-def humanoid_main(argv=None) -> int:
-    from dcob_jax.humanoid.cli import main
+def _humanoid_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dcob-humanoid", description="The humanoid comparisons of Figs. 6 (crawl) and 8 "
+        "(jump): DCOB vs GRID3 and GRID5, batched over action sets and seeds on MuJoCo MJX.")
+    p.add_argument("--task", default="crawl", help="'crawl' (default) or 'jump'")
+    p.add_argument("--seeds", type=int, default=10, help="runs per action set (default 10)")
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per run (default: crawl 2000, jump 5000)")
+    p.add_argument("--preset", default="paper", help="'paper' (default) or 'skyai'")
+    p.add_argument("--action-sets", default="DCOB,GRID3,GRID5")
+    p.add_argument("--bf", default=None, help="a 21-D .dat BF file (default: the shipped set)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override one flag")
+    p.add_argument("--out", default=None, help="output folder (default runs/<task>)")
+    p.add_argument("--slots-per-chunk", type=int, default=2000,
+                   help="control ticks per compiled chunk (results are saved after each)")
+    p.add_argument("--devices", default=None, help="'all' to shard the worlds over every device")
+    p.add_argument("--no-resume", action="store_true")
+    p.add_argument("--smooth", type=int, default=20)
+    p.add_argument("--quiet", action="store_true")
+    return p
 
-    return main(argv)
+
+def humanoid_main(argv=None) -> int:
+    args = _humanoid_parser().parse_args(argv)
+    try:
+        from dcob_jax.config import humanoid_config
+
+        cfg = humanoid_config(args.task, args.preset, **_parse_overrides(args.set))
+        from dcob_jax.experiments import humanoid_action_sets
+
+        humanoid_action_sets(args.action_sets.split(","), cfg)  # validate before any compile
+        if args.seeds < 1:
+            raise ValueError(f"seeds: got {args.seeds}; expected a positive number of seeds")
+        if args.episodes is not None and args.episodes < 1:
+            raise ValueError(f"episodes: got {args.episodes}; expected a positive integer")
+    except ValueError as e:
+        print(f"dcob-humanoid: error: {e}", file=sys.stderr)
+        return 2
+    _enable_compilation_cache()
+    from dcob_jax import runner
+    from dcob_jax.experiments import humanoid_experiment
+    from dcob_jax.plots import plot_learning_curves
+    from dcob_jax.results import format_summary, summarise
+
+    try:
+        exp = humanoid_experiment(cfg, action_sets=args.action_sets.split(","), seeds=args.seeds,
+                                  episodes=args.episodes, bf=args.bf)
+    except ValueError as e:
+        print(f"dcob-humanoid: error: {e}", file=sys.stderr)
+        return 2
+    out = args.out or os.path.join("runs", args.task)
+    res = runner.run(exp, out_dir=out, name=args.task, slots_per_chunk=args.slots_per_chunk,
+                     resume=not args.no_resume, progress=not args.quiet, devices=args.devices)
+    rows = summarise(res)
+    table = format_summary(rows)
+    plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
+                         title=f"{args.task}, {args.preset} preset, mean of {args.seeds} runs")
+    with open(os.path.join(out, args.task + "_summary.md"), "w") as f:
+        f.write(f"# {args.task} ({args.preset} preset, {args.seeds} seeds)\n\n{table}\n")
+    print(table)
+    print(f"\ncompile {res.info['compile_s']:.1f} s, run {res.info['run_s']:.1f} s on "
+          f"{res.info['environment']['device_kind']}")
+    return 0
 
 
 def ngnet_em_main(argv=None) -> int:
