@@ -98,9 +98,10 @@ def measure_pipeline(cfg, batch, ticks, repeats, bf, out, action_sets=("DCOB",))
 
 def scaling(args):
     cfg = humanoid_config("crawl", args.preset)
+    pipe = set(int(x) for x in (args.pipeline_batches or args.batches).split(","))
     for b in (int(x) for x in args.batches.split(",")):
         measure_bare(cfg, b, args.ticks, args.repeats, "scaling", args.out)
-        if args.bf:
+        if args.bf and b in pipe:
             measure_pipeline(cfg, b, args.ticks, args.repeats, args.bf, args.out)
 
 
@@ -158,13 +159,13 @@ def drift(args):
         rec = dict(bench="humanoid_drift", tag=tag, physics_dt=cfg.physics_dt,
                    self_collision=cfg.self_collision, episodes=args.episodes,
                    seconds=args.seconds, replay_vs_recording_max_abs=same)
-        for horizon in (0.5, 1.0, 2.0, args.seconds):
+        for horizon in sorted({0.5, 1.0, 2.0, args.seconds}):
             n = min(ticks, int(round(horizon / base.tick_s)))
             dq = np.abs(xs[:, : n + 1, 5:10] - ref[:, : n + 1, 5:10])
             dz = np.abs(xs[:, : n + 1, 0] - ref[:, : n + 1, 0])
             quat_dot = np.abs(np.sum(xs[:, : n + 1, 1:5] * ref[:, : n + 1, 1:5], -1)).clip(0, 1)
             dang = 2 * np.degrees(np.arccos(quat_dot))
-            rec[f"h{horizon:g}s"] = dict(
+            rec[f"drift_{horizon:g}s"] = dict(
                 joint_rms_rad=float(np.sqrt(np.mean(dq ** 2))), joint_max_rad=float(dq.max()),
                 torso_z_max_m=float(dz.max()), torso_tilt_max_deg=float(dang.max()),
                 torso_tilt_median_final_deg=float(np.median(dang[:, -1])))
@@ -176,6 +177,7 @@ def main():
     p.add_argument("what", choices=["scaling", "knobs", "drift"])
     p.add_argument("--preset", default="paper")
     p.add_argument("--batches", default="1,32,256,1024,4096,16384")
+    p.add_argument("--pipeline-batches", default="", help="subset of --batches for the pipeline")
     p.add_argument("--batch", type=int, default=1024)
     p.add_argument("--variants", default="")
     p.add_argument("--ticks", type=int, default=40)

@@ -145,3 +145,41 @@ def to_samples(xs: np.ndarray, us: np.ndarray, diverged: np.ndarray, *, keep_eve
     x, u, y = pick(train)
     xv, uv, yv = pick(val)
     return MotionData(x, u, y, xv, uv, yv, train, val)
+
+
+def native_replay(cfg: HumanoidConfig, refs: np.ndarray, phys=None) -> np.ndarray:
+    """Replay one episode's per-tick references (T, 5) in native MuJoCo (the C engine), float64,
+    from the standing pose; returns the 21-D states (T + 1, 21) at the tick boundaries.
+
+    An independent path for checking the MJX data: the same model, mirroring (T·ref on the driven
+    joints, 0 on the others) and state extraction, written with MjData instead of the task's tick.
+    Under the ``skyai`` preset (explicit PD) the C engine and MJX-JAX integrate alike, so the two
+    agree closely; under ``paper`` they differ by design (humanoid.md §5.2: the C engine drops a
+    saturated actuator's implicit damping).
+    """
+    import mujoco
+
+    from dcob_jax.humanoid import model as hm
+
+    phys = hm.make_physics(cfg) if phys is None else phys
+    m, idx = phys.mj_model, phys.idx
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    r, dr = idx.root_qpos, idx.root_dof
+
+    def state() -> np.ndarray:
+        q, v = d.qpos, d.qvel
+        quat = q[r + 3:r + 7]
+        w = np.zeros(3)
+        mujoco.mju_rotVecQuat(w, v[dr + 3:dr + 6], quat)
+        return np.concatenate([q[r + 2:r + 3], quat, q[idx.q5_qpos], v[dr:dr + 3], w, v[idx.q5_dof]])
+
+    out = [state()]
+    mirror = idx.mirror
+    for ref in np.asarray(refs, np.float64):
+        target = mirror @ ref  # driven joints: T·ref; the other joints: 0 (mode 0)
+        d.ctrl[:] = target[idx.act_joint]
+        for _ in range(cfg.substeps):
+            mujoco.mj_step(m, d)
+        out.append(state())
+    return np.stack(out)
