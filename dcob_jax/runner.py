@@ -180,14 +180,25 @@ def batched_init(program: WorldProgram):
     return jax.jit(jax.vmap(program.init, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS))
 
 
-def batched_chunk(program: WorldProgram, num_slots: int, *, donate: bool = True):
-    """jit(vmap(run_slots)) over worlds for a fixed number of slots (one chunk)."""
+def batched_chunk(program: WorldProgram, num_slots: int, *, donate: bool = True, mesh=None):
+    """jit(vmap(run_slots)) over worlds for a fixed number of slots (one chunk).
+
+    With a ``mesh`` (see :func:`world_mesh`) the world axis of every input and output is sharded
+    over it and the shared data replicated, so a chunk's output state is a valid input of the next
+    chunk (without ``out_shardings`` XLA may replicate zero-size leaves, e.g. MJX's empty mocap
+    arrays, and an AOT-compiled chunk would then refuse them)."""
 
     def chunk(state, hyper, aset, shared):
         return program.run_slots(state, hyper, aset, shared, num_slots)
 
     vm = jax.vmap(chunk, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS)
-    return jax.jit(vm, donate_argnums=(0,) if donate else ())
+    donate_argnums = (0,) if donate else ()
+    if mesh is None:
+        return jax.jit(vm, donate_argnums=donate_argnums)
+    part = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(WORLD_AXIS))
+    rep = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
+    return jax.jit(vm, donate_argnums=donate_argnums, in_shardings=(part, part, part, rep),
+                   out_shardings=part)
 
 
 def make_train(program: WorldProgram, slots_per_chunk: int = 256):
@@ -477,7 +488,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         nonlocal compile_s
         if b not in compiled:
             tc = time.perf_counter()  # compile apart from running (AOT), reported separately
-            compiled[b] = batched_chunk(program, slots_per_chunk).lower(*args).compile()
+            compiled[b] = batched_chunk(program, slots_per_chunk, mesh=mesh).lower(*args).compile()
             compile_s += time.perf_counter() - tc
         return compiled[b]
 

@@ -15,17 +15,21 @@ import pytest
 from dcob_jax import runner
 from dcob_jax.experiments import nav_experiment
 
-SCRIPT = pathlib.Path(__file__).parent / "scripts" / "sharded_vs_unsharded.py"
+SCRIPTS = pathlib.Path(__file__).parent / "scripts"
+
+
+def _run_script(name, *args):
+    env = dict(os.environ)
+    env.pop("XLA_FLAGS", None)
+    out = subprocess.run([sys.executable, str(SCRIPTS / name), *args], capture_output=True,
+                         text=True, env=env, timeout=1800)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 @pytest.fixture(scope="module")
 def report():
-    env = dict(os.environ)
-    env.pop("XLA_FLAGS", None)
-    out = subprocess.run([sys.executable, str(SCRIPT), "3", "25"], capture_output=True, text=True,
-                         env=env, timeout=1200)
-    assert out.returncode == 0, out.stderr[-3000:]
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return _run_script("sharded_vs_unsharded.py", "3", "25")
 
 
 def test_sharded_equals_unsharded(report):
@@ -61,3 +65,14 @@ def test_single_device_list_is_unsharded():
     a = runner.run(exp, progress=False)
     b = runner.run(exp, progress=False, devices=jax.devices()[:1])
     assert np.array_equal(a.returns, b.returns, equal_nan=True) and b.info["devices"] == 1
+
+
+@pytest.mark.slow
+@pytest.mark.mjx
+def test_sharded_humanoid_matches_to_rounding():
+    """The humanoid's physics is MJX's, whose reductions are not batch-invariant: sharded and
+    unsharded runs agree to float32 rounding over a short run (same episode lengths)."""
+    pytest.importorskip("mujoco")
+    rep = _run_script("sharded_humanoid.py")
+    assert rep["devices"] == 2 and rep["complete"] and rep["same_lengths"]
+    assert rep["max_abs_diff"] < 1e-4
