@@ -61,6 +61,13 @@ def _check_int(name: str, value: Any, lo: int, hi: int | None = None) -> None:
         raise ValueError(f"{name}: got {value!r}; allowed range is {rng}")
 
 
+def check_positive_int(name: str, value: Any) -> int:
+    """A ValueError naming ``name`` unless ``value`` is an integer ≥ 1."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name}: got {value!r}; expected a positive integer")
+    return int(value)
+
+
 def check_preset(preset: str) -> None:
     _check_choice("preset", preset, PRESETS)
 

@@ -10,7 +10,6 @@ import os
 from typing import Sequence
 
 import jax.numpy as jnp
-import numpy as np
 
 from dcob_jax import action_sets as asets
 from dcob_jax import navigation

@@ -476,7 +476,6 @@ def _e_pass(units: Units, data: EMData, p_prev, common_shift: bool):
 def _m_step(mom: _Moments, units: Units, reg_diag, num_samples):
     """M-step of §3.2 from the moments, then the regulariser of §6.3; inactive slots unchanged."""
     active = units.active
-    n = mom.sd.shape[1]
     d, k = mom.syxt.shape[1:]
     s0 = jnp.where(active, mom.s0, 1.0)
     c = mom.centre
@@ -997,7 +996,7 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
     std_y = y.std(axis=0)
     s_y = np.where(std_y > 0, std_y, 1.0)
     data = prepare_data(x, u, y / s_y, chunk_size=chunk_size)
-    n, d, k = x.shape[1], y.shape[1], data.xt.shape[2]
+    d, k = y.shape[1], data.xt.shape[2]
     x_var = np.var(x, axis=0)
     reg = _reg_diag(reg_scale, x_var)
     say = progress or (lambda s: None)

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import action_sets as asets
-from dcob_jax.config import LearnerConfig, LearnerHyper, validate_hyper
+from dcob_jax.config import LearnerConfig, LearnerHyper, check_positive_int, validate_hyper
 from dcob_jax.learner_loop import Shared, WorldProgram, WorldState
 from dcob_jax.ngnet import BasisSet, to_device
 
@@ -141,8 +141,7 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
                     table_mode_of: Callable | None = None, dtype=jnp.float32,
                     batch_axis: bool = False, policy=None, metadata: dict | None = None) -> Experiment:
     """Assemble an experiment from a task, action-set specs and a basis set (validated first)."""
-    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
-        raise ValueError(f"episodes: got {episodes!r}; expected a positive integer")
+    check_positive_int("episodes", episodes)
     if basis.dim != task.state_dim:
         raise ValueError(f"basis: units of dimension {basis.dim}; the {task.name} task's state "
                          f"has dimension {task.state_dim}")
@@ -150,8 +149,7 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
     bundle = asets.build_action_sets(specs, basis, d_n, statics, table_mode_of=table_mode_of)
     if steps_per_slot is None:
         steps_per_slot = bundle.max_steps
-    if isinstance(steps_per_slot, bool) or not isinstance(steps_per_slot, (int, np.integer)) or steps_per_slot < 1:
-        raise ValueError(f"steps_per_slot: got {steps_per_slot!r}; expected a positive integer")
+    check_positive_int("steps_per_slot", steps_per_slot)
     worlds = make_worlds(bundle, seeds, learner.hyper() if hypers is None else hypers)
     program = WorldProgram(task=task, statics=statics, learner=learner,
                            num_actions=bundle.max_actions, num_features=basis.num_units,
@@ -444,10 +442,9 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     ``checkpoint=False`` writes only the results (for short runs whose full state, θ and the
     trace of every world, is large); such a run cannot be resumed.
     """
-    if isinstance(slots_per_chunk, bool) or not isinstance(slots_per_chunk, (int, np.integer)) or slots_per_chunk < 1:
-        raise ValueError(f"slots_per_chunk: got {slots_per_chunk!r}; expected a positive integer")
-    if isinstance(batch_multiple, bool) or not isinstance(batch_multiple, (int, np.integer)) or batch_multiple < 1:
-        raise ValueError(f"batch_multiple: got {batch_multiple!r}; expected a positive integer")
+    check_positive_int("slots_per_chunk", slots_per_chunk)
+    check_positive_int("batch_multiple", batch_multiple)
+    check_positive_int("min_batch", min_batch)
     program, w = exp.program, exp.worlds
     mesh = world_mesh(devices)
     n_dev = 1 if mesh is None else mesh.size

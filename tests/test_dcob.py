@@ -101,7 +101,6 @@ def test_small_dcob_example():
 
 def test_abbreviation_only_toward_far_bfs():
     basis, _ = _small_example()
-    d_n = dcob.nearest_bf_distances(basis, "l2")
     with jax.enable_x64(True):
         x = jnp.array([0.1, 0.05, 0.2, -0.1])
         dn_x = 1.157696
