@@ -7,7 +7,8 @@ set -u
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT/bf"
 [ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD MUJOCO_GL=egl PYTHONUNBUFFERED=1
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null
 python3 -c "import jax, mujoco; from mujoco import mjx; print(jax.__version__, mujoco.__version__, jax.devices())" 2>&1 | grep -v "warp"
 T0=$(date +%s)
