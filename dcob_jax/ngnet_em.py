@@ -42,6 +42,10 @@ contraction Σ_b (P_bi d_bi)(d_bi)ᵀ over units) or "mean" (c_i = the data mean
 iteration costs ≈ 2TC(2N² + 2DK + N(U+1)) flops: 44 GFLOP for T = 50,000, C = 200, N = D = 21,
 U = 5, measured at ≈ 3.1 s ("unit") / 2.1 s ("mean") on a shared 2-core CPU.
 
+Known problem: on the CPU (jax 0.10.2) a fit with "mean" has been seen to stall for good, every
+XLA thread waiting (seen twice, at 60,000 samples × 200 units; not on the GPU). The cause is not
+known; use the default "unit" on a CPU.
+
 Float64. Every public entry point runs its JAX work inside ``jax.enable_x64(True)`` (a context
 manager; the global flag is left as it was) and returns NumPy float64 arrays.
 """
