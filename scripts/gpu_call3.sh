@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # GPU session 3, part 1: the throughput figures still owed after sessions 1–2. Humanoid: bare
 # mjx.step and the full pipeline at B = 4096 and 16384 (16384 over 8 ticks to fit the call);
-# the physics-step knobs (0.5 ms, 1 ms, floor-only at 1 ms) at B = 1024; the navigation
+# (plus bare B = 1024 again, so that a different card is compared with itself); the physics-step knobs (0.5 ms, 1 ms, floor-only at 1 ms) at B = 1024; the navigation
 # device-scaling benchmark on one GPU (its 1-device baseline). JSON lines under $OUT.
 set -u
 OUT=${OUT:-/tmp/out}
@@ -14,8 +14,8 @@ BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 cd benchmarks
 T0=$(date +%s)
 s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
-s humanoid scaling 4096
-timeout ${T_4096:-150} python3 humanoid_throughput.py scaling --batches 4096 --pipeline-batches 4096 \
+s humanoid scaling 1024 (bare, the baseline on this card) and 4096
+timeout ${T_4096:-200} python3 humanoid_throughput.py scaling --batches 1024,4096 --pipeline-batches 4096 \
   --ticks 20 --repeats 2 --bf "../$BF" --out "$OUT/humanoid_scaling_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-200
 s humanoid scaling 16384
 timeout ${T_16384:-200} python3 humanoid_throughput.py scaling --batches 16384 --pipeline-batches 16384 \
