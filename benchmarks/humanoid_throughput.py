@@ -151,9 +151,13 @@ def drift(args):
     ref = np.asarray(replay(base))
     # the replay at 0.2 ms reproduces the recording (a check of the replay itself)
     same = float(np.max(np.abs(ref - np.asarray(xs_ref))))
+    only = set(args.variants.split(",")) if args.variants else None
     for tag, over in [("dt_0.2ms", {}), ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
                       ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
-                      ("floor_only", dict(self_collision="none"))]:
+                      ("floor_only", dict(self_collision="none")),
+                      ("newton_it4_ls4", dict(solver_iterations=4, ls_iterations=4))]:
+        if only and tag not in only:
+            continue
         cfg = dataclasses.replace(base, **over)
         xs = ref if not over else np.asarray(replay(cfg))
         rec = dict(bench="humanoid_drift", tag=tag, physics_dt=cfg.physics_dt,
