@@ -116,6 +116,8 @@ def knobs(args):
         ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
         ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
         ("floor_only_dt_1ms", dict(self_collision="none", physics_dt=0.001, substeps=5)),
+        ("dt_0.5ms_newton_it4_ls4", dict(physics_dt=0.0005, substeps=10, solver_iterations=4,
+                                         ls_iterations=4)),
     ]
     only = set(args.variants.split(",")) if args.variants else None
     for tag, over in variants:
@@ -155,7 +157,9 @@ def drift(args):
     for tag, over in [("dt_0.2ms", {}), ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
                       ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
                       ("floor_only", dict(self_collision="none")),
-                      ("newton_it4_ls4", dict(solver_iterations=4, ls_iterations=4))]:
+                      ("newton_it4_ls4", dict(solver_iterations=4, ls_iterations=4)),
+                      ("dt_0.5ms_newton_it4_ls4", dict(physics_dt=0.0005, substeps=10,
+                                                       solver_iterations=4, ls_iterations=4))]:
         if only and tag not in only:
             continue
         cfg = dataclasses.replace(base, **over)
