@@ -14,16 +14,16 @@ BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 cd benchmarks
 T0=$(date +%s)
 s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
-s humanoid scaling 1024 (bare, the baseline on this card) and 4096
-timeout ${T_4096:-200} python3 humanoid_throughput.py scaling --batches 1024,4096 --pipeline-batches 4096 \
+s "humanoid scaling 1024 bare (this card's baseline) and 4096"
+timeout ${T_4096:-190} python3 humanoid_throughput.py scaling --batches 1024,4096 --pipeline-batches 4096 \
   --ticks 20 --repeats 2 --bf "../$BF" --out "$OUT/humanoid_scaling_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-200
 s humanoid scaling 16384
-timeout ${T_16384:-200} python3 humanoid_throughput.py scaling --batches 16384 --pipeline-batches 16384 \
+timeout ${T_16384:-180} python3 humanoid_throughput.py scaling --batches 16384 --pipeline-batches 16384 \
   --ticks 8 --repeats 2 --bf "../$BF" --out "$OUT/humanoid_scaling_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-200
 s knobs
-timeout ${T_KNOBS:-150} python3 humanoid_throughput.py knobs --batch 1024 --ticks 20 --repeats 2 \
-  --variants ${KNOBS:-dt_0.5ms,dt_1ms,dt_0.5ms_newton_it4_ls4,floor_only_dt_1ms} --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-200
-s device scaling
-timeout ${T_DEV:-60} python3 device_scaling.py --per-device 1024 --total 4096 --slots 200 \
+timeout ${T_KNOBS:-110} python3 humanoid_throughput.py knobs --batch 1024 --ticks 20 --repeats 2 \
+  --variants ${KNOBS:-dt_0.5ms,dt_1ms,dt_0.5ms_newton_it4_ls4} --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-200
+[ "${T_DEV:-0}" -gt 0 ] && s device scaling && \
+timeout ${T_DEV:-0} python3 device_scaling.py --per-device 1024 --total 4096 --slots 200 \
   --out "$OUT/device_scaling_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-200
 s done

@@ -11,9 +11,9 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 XLA_PYTHON_CLIENT_MEM_FRACTI
 unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null
 T0=$(date +%s)
-timeout ${SHORT_TIMEOUT:-520} python3 scripts/humanoid_short_runs.py --tasks crawl --seeds ${SEEDS:-10} \
+timeout ${SHORT_TIMEOUT:-380} python3 scripts/humanoid_short_runs.py --tasks crawl --seeds ${SEEDS:-10} \
   --episodes ${SHORT_EPISODES:-3} --out "$OUT/short/crawl" > "$OUT/short_crawl.log" 2>&1 &
-timeout ${BF_TIMEOUT:-400} python3 -m dcob_jax.bf_pipeline --preset skyai --seed 0 \
+timeout ${BF_TIMEOUT:-330} python3 -m dcob_jax.bf_pipeline --preset skyai --seed 0 \
   --episodes ${EPISODES:-256} --seconds ${SECONDS_PER_EP:-8} --units ${UNITS:-200} --no-plots \
   --out "$OUT/bf" > "$OUT/bf_log.txt" 2>&1
 echo "bf pipeline rc=$? after $(( $(date +%s) - T0 )) s"; grep -v "iteration" "$OUT/bf_log.txt" | tail -12
