@@ -4,14 +4,9 @@
 # the two tasks run side by side (at 30 worlds the GPU is latency-bound, so they overlap).
 # Usage on the device machine: bash scripts/gpu_call1.sh   (writes under $OUT)
 set -u
-OUT=${OUT:-/tmp/out}
+source "$(dirname "$0")/gpu_prelude.sh"
 mkdir -p "$OUT/bf"
-[ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
-nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null
 python3 -c "import jax, mujoco; from mujoco import mjx; print(jax.__version__, mujoco.__version__, jax.devices())" 2>&1 | grep -v "warp"
-T0=$(date +%s)
 timeout ${BF_TIMEOUT:-270} python3 -m dcob_jax.bf_pipeline --preset paper --seed 0 \
   --episodes ${EPISODES:-256} --seconds ${SECONDS_PER_EP:-8} --units ${UNITS:-200} --no-plots \
   --out "$OUT/bf" --save-data "$OUT/bf/random_motion_paper_subsample.npz" > "$OUT/bf_log.txt" 2>&1

@@ -3,16 +3,9 @@
 # to end. Humanoid: bare mjx.step versus the full pipeline versus batch size; simulation knobs;
 # drift of coarser physics steps. Navigation pipeline versus batch size. JSON lines under $OUT.
 set -u
-OUT=${OUT:-/tmp/out}
-mkdir -p "$OUT"
-[ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
-nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm --format=csv,noheader 2>/dev/null
+source "$(dirname "$0")/gpu_prelude.sh"
 BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 cd benchmarks
-T0=$(date +%s)
-s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
 s fig4
 timeout ${T_FIG4:-90} python3 fig4_time.py --no-compact --slots-per-chunk 40000 --out "$OUT/fig4_gpu.jsonl" 2>&1 | grep -v warp | cut -c1-300
 s humanoid scaling

@@ -6,16 +6,8 @@
 # B = 1024, bare and pipeline at B = 16384. Off an H100, bare B = 1024 is rerun as this card's
 # baseline. JSON lines and the run's files under $OUT.
 set -u
-OUT=${OUT:-/tmp/out}
-mkdir -p "$OUT"
-[ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
-CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1)
-nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm --format=csv,noheader 2>/dev/null
+source "$(dirname "$0")/gpu_prelude.sh"
 BF=dcob_jax/data/humanoid_bf_paper.dat
-T0=$(date +%s)
-s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
 s "short crawl"
 timeout ${SHORT_TIMEOUT:-210} python3 scripts/humanoid_short_runs.py --tasks crawl --seeds 10 \
   --episodes ${SHORT_EPISODES:-3} --out "$OUT/short/crawl" > "$OUT/short_crawl.log" 2>&1

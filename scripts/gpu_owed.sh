@@ -9,14 +9,8 @@
 # Results under $OUT: bf/ (copy humanoid_bf_skyai.* into dcob_jax/data/, then run
 # scripts/plot_bf_diagnostics.py), JSON lines to append to benchmarks/results/*_h100.jsonl.
 set -u
-OUT=${OUT:-/tmp/out}
+source "$(dirname "$0")/gpu_prelude.sh"
 mkdir -p "$OUT/bf"
-[ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
-unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
-nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm --format=csv,noheader 2>/dev/null
-T0=$(date +%s)
-s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
 s "skyai basis set"
 timeout ${BF_TIMEOUT:-260} python3 -m dcob_jax.bf_pipeline --preset skyai --seed 0 --episodes 256 \
   --seconds 8 --units 200 --no-plots --out "$OUT/bf" > "$OUT/bf_log.txt" 2>&1
