@@ -105,25 +105,36 @@ def scaling(args):
             measure_pipeline(cfg, b, args.ticks, args.repeats, args.bf, args.out)
 
 
+# Simulation knobs: tag → HumanoidConfig overrides (shared by the speed and the drift studies).
+KNOBS = {
+    "default": {},
+    "floor_only": dict(self_collision="none"),
+    "newton_it4_ls4": dict(solver_iterations=4, ls_iterations=4),
+    "newton_it1_ls1": dict(solver_iterations=1, ls_iterations=1),
+    "cg": dict(solver="cg"),
+    "dt_0.5ms": dict(physics_dt=0.0005, substeps=10),
+    "dt_1ms": dict(physics_dt=0.001, substeps=5),
+    "floor_only_dt_1ms": dict(self_collision="none", physics_dt=0.001, substeps=5),
+    "dt_0.5ms_newton_it4_ls4": dict(physics_dt=0.0005, substeps=10, solver_iterations=4,
+                                    ls_iterations=4),
+}
+DRIFT_KNOBS = ("default", "dt_0.5ms", "dt_1ms", "floor_only", "newton_it4_ls4",
+               "dt_0.5ms_newton_it4_ls4")
+
+
+def selected_knobs(variants: str, default=tuple(KNOBS)) -> list[str]:
+    """The knob tags named in ``--variants`` (comma-separated; empty → ``default``)."""
+    tags = [t for t in variants.split(",") if t] or list(default)
+    unknown = [t for t in tags if t not in KNOBS]
+    if unknown:
+        raise SystemExit(f"--variants: unknown {unknown}; choose from {sorted(KNOBS)}")
+    return tags
+
+
 def knobs(args):
     base = humanoid_config("crawl", args.preset)
-    variants = [
-        ("default", {}),
-        ("floor_only", dict(self_collision="none")),
-        ("newton_it4_ls4", dict(solver_iterations=4, ls_iterations=4)),
-        ("newton_it1_ls1", dict(solver_iterations=1, ls_iterations=1)),
-        ("cg", dict(solver="cg")),
-        ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
-        ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
-        ("floor_only_dt_1ms", dict(self_collision="none", physics_dt=0.001, substeps=5)),
-        ("dt_0.5ms_newton_it4_ls4", dict(physics_dt=0.0005, substeps=10, solver_iterations=4,
-                                         ls_iterations=4)),
-    ]
-    only = set(args.variants.split(",")) if args.variants else None
-    for tag, over in variants:
-        if only and tag not in only:
-            continue
-        cfg = dataclasses.replace(base, **over)
+    for tag in selected_knobs(args.variants):
+        cfg = dataclasses.replace(base, **KNOBS[tag])
         measure_bare(cfg, args.batch, args.ticks, args.repeats, tag, args.out)
 
 
@@ -153,15 +164,8 @@ def drift(args):
     ref = np.asarray(replay(base))
     # the replay at 0.2 ms reproduces the recording (a check of the replay itself)
     same = float(np.max(np.abs(ref - np.asarray(xs_ref))))
-    only = set(args.variants.split(",")) if args.variants else None
-    for tag, over in [("dt_0.2ms", {}), ("dt_0.5ms", dict(physics_dt=0.0005, substeps=10)),
-                      ("dt_1ms", dict(physics_dt=0.001, substeps=5)),
-                      ("floor_only", dict(self_collision="none")),
-                      ("newton_it4_ls4", dict(solver_iterations=4, ls_iterations=4)),
-                      ("dt_0.5ms_newton_it4_ls4", dict(physics_dt=0.0005, substeps=10,
-                                                       solver_iterations=4, ls_iterations=4))]:
-        if only and tag not in only:
-            continue
+    for tag in selected_knobs(args.variants, DRIFT_KNOBS):
+        over = KNOBS[tag]
         cfg = dataclasses.replace(base, **over)
         xs = ref if not over else np.asarray(replay(cfg))
         rec = dict(bench="humanoid_drift", tag=tag, physics_dt=cfg.physics_dt,
@@ -187,7 +191,7 @@ def main():
     p.add_argument("--batches", default="1,32,256,1024,4096,16384")
     p.add_argument("--pipeline-batches", default="", help="subset of --batches for the pipeline")
     p.add_argument("--batch", type=int, default=1024)
-    p.add_argument("--variants", default="")
+    p.add_argument("--variants", default="", help="comma-separated KNOBS tags (knobs, drift)")
     p.add_argument("--ticks", type=int, default=40)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--bf", default=None, help="BF file for the pipeline runs (scaling)")
@@ -196,6 +200,7 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None)
     args = p.parse_args()
+    selected_knobs(args.variants)  # a misspelt tag fails here, before any compile
     dict(scaling=scaling, knobs=knobs, drift=drift)[args.what](args)
 
 
