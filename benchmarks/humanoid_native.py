@@ -21,7 +21,7 @@ from mujoco import rollout
 
 from common import emit
 
-from dcob_jax.config import humanoid_config
+from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import model as hm
 
 

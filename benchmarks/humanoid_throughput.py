@@ -29,7 +29,7 @@ import numpy as np
 
 from common import compile_aot, emit, time_call
 
-from dcob_jax.config import humanoid_config
+from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import env as henv
 from dcob_jax.humanoid import model as hm
 

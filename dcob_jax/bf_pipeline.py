@@ -37,7 +37,7 @@ def generate_data(preset: str, *, episodes: int, seconds: float, seed: int, keep
     """Random-motion rollouts on MJX → MotionData (training and held-out episodes)."""
     import jax
 
-    from dcob_jax.config import humanoid_config
+    from dcob_jax.presets import humanoid_config
     from dcob_jax.humanoid import random_motion as rm
 
     cfg = humanoid_config("crawl", preset)
@@ -195,7 +195,7 @@ def main(argv=None) -> int:
     p.add_argument("--save-max", type=int, default=60000)
     p.add_argument("--no-plots", action="store_true", help="skip the figures (no matplotlib)")
     args = p.parse_args(argv)
-    from dcob_jax.config import check_preset
+    from dcob_jax.checks import check_preset
 
     try:
         check_preset(args.preset)

@@ -16,6 +16,15 @@ import sys
 import time
 
 
+def _cpu_numerics() -> None:
+    """The CPU numerics that make a world's numbers batch-invariant, before any JAX computation
+    (:func:`dcob_jax.numerics.cpu_batch_invariance`; ``DCOB_JAX_CPU_FMA=1`` keeps FMA)."""
+    if not os.environ.get("DCOB_JAX_CPU_FMA"):
+        from dcob_jax.numerics import cpu_batch_invariance
+
+        cpu_batch_invariance()
+
+
 def _enable_compilation_cache() -> None:
     import jax
 
@@ -66,9 +75,10 @@ def _nav_parser() -> argparse.ArgumentParser:
 
 def nav_main(argv=None) -> int:
     args = _nav_parser().parse_args(argv)
+    _cpu_numerics()
     try:
         # everything is validated before anything is compiled
-        from dcob_jax.config import nav_config
+        from dcob_jax.presets import nav_config
 
         cfg = nav_config(args.preset, **_parse_overrides(args.set))
         from dcob_jax.experiments import nav_experiment
@@ -130,8 +140,9 @@ def _humanoid_parser() -> argparse.ArgumentParser:
 
 def humanoid_main(argv=None) -> int:
     args = _humanoid_parser().parse_args(argv)
+    _cpu_numerics()
     try:
-        from dcob_jax.config import humanoid_config
+        from dcob_jax.presets import humanoid_config
 
         cfg = humanoid_config(args.task, args.preset, **_parse_overrides(args.set))
         from dcob_jax.experiments import humanoid_action_sets

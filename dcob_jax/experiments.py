@@ -13,7 +13,9 @@ import jax.numpy as jnp
 
 from dcob_jax import action_sets as asets
 from dcob_jax import navigation
-from dcob_jax.config import HumanoidConfig, NavConfig, humanoid_config, nav_config, to_dict
+from dcob_jax.humanoid.config import HumanoidConfig
+from dcob_jax.navigation import NavConfig
+from dcob_jax.presets import humanoid_config, nav_config, to_dict
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import BasisSet, jittered_grid
 from dcob_jax.ngnet_file import load_ngnet

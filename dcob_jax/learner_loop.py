@@ -30,7 +30,7 @@ import jax.numpy as jnp
 
 from dcob_jax import action_sets as asets
 from dcob_jax import q_lambda
-from dcob_jax.config import LearnerConfig, LearnerHyper
+from dcob_jax.learner.config import LearnerConfig, LearnerHyper
 from dcob_jax.environment import Task
 from dcob_jax.ngnet import BasisSet, features
 

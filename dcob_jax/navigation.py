@@ -11,15 +11,18 @@ Command modes (the action's ``mode``): 0 = follow a reference, u = q_d − x (DC
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
-from dcob_jax.config import NAV_DT, NavConfig
+from dcob_jax.checks import check_choice, check_int, check_intervals, check_preset, check_range
+from dcob_jax.learner.config import LearnerConfig
 from dcob_jax.environment import StepOut, Task
 from dcob_jax.numerics import tree_sum
 
+NAV_DT = 0.01  # the step δt (s)
 U_MAX = 0.03
 WIND_RADII = (0.5, 1.0)  # ρ_w1, ρ_w2
 WIND_SPEEDS = (0.01, 0.08)  # w1, w2 (displacement per step)
@@ -46,6 +49,38 @@ WALLS = np.array([
     [0.40, -0.30, 0.60, 0.20],
     [0.60, 0.20, 0.60, 1.00],
 ])
+
+
+# ----- configuration (navigation.md §1, §2, §10); presets in dcob_jax.presets ---------------
+
+
+@dataclasses.dataclass(frozen=True)
+class NavConfig:
+    """The 2-D navigation task of section V with its DCOB and radial action sets."""
+
+    preset: str
+    learner: LearnerConfig
+    distance_norm: str  # 'l2' | 'max'  (d_n, eqs. 8–9, and d, eq. 12)
+    reference_offset: int  # 1: q_d(t + δt) (eq. 13) | 0: one-step lag (original)
+    radial_steps: int  # 10 (T_R = 0.1 s) | 11 (original)
+    time_limit_s: float  # 12 | 100
+    wall_rescan: str  # 'others' | 'skip_first'
+    plane_test: str  # 'closed' | 'half_open'
+    dcob_intervals: tuple[float, ...] = (0.3,)  # eq. 24
+
+    def __post_init__(self) -> None:
+        check_preset(self.preset)
+        check_choice("distance_norm", self.distance_norm, ("l2", "max"))
+        check_choice("reference_offset", self.reference_offset, (0, 1))
+        check_int("radial_steps", self.radial_steps, 1, 1000)
+        check_range("time_limit_s", self.time_limit_s, 0.0, 1e5, lo_open=True)
+        check_choice("wall_rescan", self.wall_rescan, ("others", "skip_first"))
+        check_choice("plane_test", self.plane_test, ("closed", "half_open"))
+        check_intervals("dcob_intervals", self.dcob_intervals)
+
+    @property
+    def time_limit_steps(self) -> int:
+        return int(round(self.time_limit_s / NAV_DT))
 
 
 class NavState(NamedTuple):

@@ -12,6 +12,9 @@ reductions are outside it).
 
 from __future__ import annotations
 
+import os
+import warnings
+
 import jax.numpy as jnp
 from jax import lax
 
@@ -82,3 +85,46 @@ def softmax(z):
     """exp(z − max z) / Σ exp(z − max z) over the last axis, with a fixed-order sum."""
     w = jnp.exp(z - tree_max(z, axis=-1)[..., None])
     return w / tree_sum(w, axis=-1)[..., None]
+
+
+# --------------------------------------------------------------------------------------------
+# The CPU instruction-set cap that makes vectorised and scalar loops round alike
+# --------------------------------------------------------------------------------------------
+
+CPU_ISA_FLAG = "--xla_cpu_max_isa=AVX"
+
+
+def cpu_batch_invariance(enable: bool = True) -> bool:
+    """Cap XLA's CPU instruction set at AVX (no FMA) so a world rounds alike in any batch.
+
+    On the CPU, XLA forms fused multiply-adds in vectorised loops but not in their scalar
+    remainders, so without the cap a world's numbers would depend on its position in the batch
+    and on the batch size (bitwise, not statistically). The cap costs a few per cent of CPU speed
+    and changes nothing on GPUs. It is an explicit switch, not an import side effect: the
+    command-line tools, the tests and the benchmarks turn it on; library users who want bitwise
+    batch invariance on the CPU call this before their first JAX computation.
+
+    It works through ``XLA_FLAGS``, which XLA reads once, when JAX starts its CPU backend. Returns
+    True if the cap is (or will be) in effect; warns and returns False if the backend has already
+    started without it. ``enable=False`` is a no-op that returns whether the cap is set.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if not enable or "xla_cpu_max_isa" in flags:
+        return "xla_cpu_max_isa" in flags
+    if _backends_started():
+        warnings.warn("dcob_jax.cpu_batch_invariance: JAX's backends are already initialised, so "
+                      "the CPU instruction-set cap cannot take effect in this process; call it "
+                      "before the first JAX computation (results stay correct, but a world's "
+                      "rounding may depend on its batch)", RuntimeWarning, stacklevel=2)
+        return False
+    os.environ["XLA_FLAGS"] = (flags + " " + CPU_ISA_FLAG).strip()
+    return True
+
+
+def _backends_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+
+        return bool(getattr(xla_bridge, "_backends", {}))
+    except Exception:  # pragma: no cover - private API moved: assume started, so we warn
+        return True

@@ -23,7 +23,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from dcob_jax.config import LearnerHyper
+from dcob_jax.learner.config import LearnerHyper
 from dcob_jax.numerics import prefix_sum, softmax, tree_max
 
 

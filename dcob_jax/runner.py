@@ -3,7 +3,7 @@
 A *world* is one learner (θ, trace) with one environment. A run is a flat axis of W worlds, the
 product of action sets × hyperparameter settings × seeds (more axes later flatten into the same
 axis), so one ``jit(vmap(...))`` covers every comparison of a figure. Each world carries its own
-PRNG key, its traced hyperparameters (:class:`~dcob_jax.config.LearnerHyper`) and the parameters
+PRNG key, its traced hyperparameters (:class:`~dcob_jax.learner.config.LearnerHyper`) and the parameters
 of its own action set (:class:`~dcob_jax.action_sets.ActionSetParams`, padded to a common size).
 
 Two entry points:
@@ -31,7 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import action_sets as asets
-from dcob_jax.config import LearnerConfig, LearnerHyper, check_positive_int, validate_hyper
+from dcob_jax.checks import check_positive_int
+from dcob_jax.learner.config import LearnerConfig, LearnerHyper, validate_hyper
 from dcob_jax.learner_loop import Shared, WorldProgram, WorldState
 from dcob_jax.ngnet import BasisSet, to_device
 

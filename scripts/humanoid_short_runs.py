@@ -19,7 +19,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from dcob_jax import runner  # noqa: E402
 from dcob_jax.cli import _parse_overrides  # noqa: E402
-from dcob_jax.config import humanoid_config  # noqa: E402
+from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.experiments import humanoid_experiment  # noqa: E402
 
 

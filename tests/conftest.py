@@ -6,6 +6,11 @@ import pathlib
 import jax
 import pytest
 
+import dcob_jax
+
+# bitwise batch invariance on the CPU (vmapped equals looped): before any JAX computation
+dcob_jax.cpu_batch_invariance()
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 # MJX programs take about a minute each to compile on a small CPU; cache them across runs.
 jax.config.update("jax_compilation_cache_dir", os.environ.get("DCOB_JAX_CACHE", str(ROOT / ".jax_cache")))

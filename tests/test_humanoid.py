@@ -25,7 +25,7 @@ mujoco = pytest.importorskip("mujoco")
 mjx = pytest.importorskip("mujoco.mjx")
 
 from dcob_jax.action_sets import DCOBSet, GridSet  # noqa: E402
-from dcob_jax.config import humanoid_config  # noqa: E402
+from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.humanoid import env, model as hm  # noqa: E402
 
 PI = math.pi

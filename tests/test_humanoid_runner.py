@@ -6,7 +6,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from dcob_jax import runner  # noqa: E402
-from dcob_jax.config import humanoid_config  # noqa: E402
+from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.experiments import humanoid_experiment  # noqa: E402
 from dcob_jax.ngnet import make_basis_set  # noqa: E402
 

@@ -13,7 +13,7 @@ import pytest
 
 from dcob_jax import action_sets as asets
 from dcob_jax import navigation as nav
-from dcob_jax.config import nav_config
+from dcob_jax.presets import nav_config
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import features, to_device
 from dcob_jax.ngnet_file import load_ngnet

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from dcob_jax import q_lambda
-from dcob_jax.config import LearnerHyper, humanoid_config, nav_config
+from dcob_jax.learner.config import LearnerHyper
+from dcob_jax.presets import humanoid_config, nav_config
 
 PHIS = [(0.9, 0.1), (0.9, 0.1), (0.2, 0.8), (0.6, 0.4)]
 ACTIONS = [1, 1, 0]

@@ -7,7 +7,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-from dcob_jax.config import humanoid_config  # noqa: E402
+from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
 from dcob_jax.humanoid import random_motion as rm  # noqa: E402
 

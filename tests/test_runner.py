@@ -13,7 +13,8 @@ import pytest
 
 from dcob_jax import runner
 from dcob_jax.learner_loop import END_TERMINAL
-from dcob_jax.config import LearnerHyper, nav_config
+from dcob_jax.learner.config import LearnerHyper
+from dcob_jax.presets import nav_config
 from dcob_jax.experiments import nav_experiment
 from dcob_jax.results import format_summary, learning_curves, summarise
 

@@ -1,13 +1,26 @@
 """The 5-DoF humanoid of paper section VI on MuJoCo MJX (JAX backend), `humanoid.md`.
 
+* :mod:`dcob_jax.humanoid.config` — :class:`HumanoidConfig` (no MuJoCo needed);
 * :mod:`dcob_jax.humanoid.model` — the shipped MJCF (``humanoid.xml``), the configuration's
   physics flags, the MJX model (``impl='jax'``) and the names resolved to index arrays;
 * :mod:`dcob_jax.humanoid.env` — the crawling and jumping tasks as a
   :class:`dcob_jax.environment.Task` (one task step = one 5-ms control tick of 25 physics steps).
+
+The names below are imported on first use, so ``dcob_jax.humanoid.config`` works without the
+``mjx`` extra; the others need it (``pip install 'dcob_jax[mjx]'``).
 """
 
-from dcob_jax.humanoid.env import HumanoidState, make_task, table_mode
-from dcob_jax.humanoid.model import Physics, initial_data, make_physics, physics_tick
+import importlib
 
-__all__ = ["HumanoidState", "Physics", "initial_data", "make_physics", "make_task", "physics_tick",
-           "table_mode"]
+_LAZY = {
+    "HumanoidState": "env", "make_task": "env", "table_mode": "env",
+    "Physics": "model", "initial_data": "model", "make_physics": "model", "physics_tick": "model",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"dcob_jax.humanoid.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'dcob_jax.humanoid' has no attribute {name!r}")

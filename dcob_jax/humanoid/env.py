@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
-from dcob_jax.config import HumanoidConfig
+from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.environment import StepOut, Task
 from dcob_jax.humanoid import model as hm
 

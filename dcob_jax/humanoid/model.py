@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from dcob_jax.config import HumanoidConfig
+from dcob_jax.humanoid.config import HumanoidConfig
 
 XML_PATH = pathlib.Path(__file__).with_name("humanoid.xml")
 

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import dcob
-from dcob_jax.config import HumanoidConfig
+from dcob_jax.humanoid.config import HumanoidConfig
 
 INTERVALS = (0.075, 0.1, 0.2)
 MAX_HOLD_S = 0.2

@@ -4,12 +4,12 @@ one device and sharded over two; prints a JSON report."""
 import json
 import os
 
-os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2").strip()
+os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2 --xla_cpu_max_isa=AVX").strip()
 
 import numpy as np  # noqa: E402
 
 from dcob_jax import runner  # noqa: E402
-from dcob_jax.config import humanoid_config  # noqa: E402
+from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.experiments import humanoid_experiment  # noqa: E402
 
 cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)

@@ -1,0 +1,2 @@
+"""The learner: Peng's Q(λ) with linear function approximation and Boltzmann exploration
+(`learner.md` §8–§11), its configuration and its traced hyperparameters."""
