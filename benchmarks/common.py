@@ -14,7 +14,7 @@ import jax
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import dcob_jax  # noqa: E402
-from dcob_jax.runner import environment_info  # noqa: E402
+from dcob_jax.results.io import environment_info  # noqa: E402
 
 # the CLI's numerics (AVX cap on the CPU), so benchmark and command-line numbers compare
 dcob_jax.cpu_batch_invariance()

@@ -35,9 +35,9 @@ from dcob_jax.ngnet import BasisSet, features, jittered_grid, log_gaussians, mak
 from dcob_jax.ngnet_file import load_ngnet, save_ngnet
 from dcob_jax.q_lambda import boltzmann_sample, peng_q_lambda, step_size, temperature
 from dcob_jax import navigation
-from dcob_jax.runner import load_result, make_train, run
+from dcob_jax.runner import make_train, run
 from dcob_jax.experiments import nav_experiment
-from dcob_jax.results import summarise
+from dcob_jax.results import load_result, summarise
 from dcob_jax.plots import plot_learning_curves
 
 __all__ = [

@@ -251,7 +251,7 @@ def main(argv=None) -> int:
         train_log_lik_per_sample=float(diag["log_lik_per_sample"]),
         val_log_lik_per_sample=float(val_ll),
         em=dict((k, v) for k, v in diag.items() if k not in ("sigma",)), checks=checks)
-    from dcob_jax.runner import environment_info
+    from dcob_jax.results.io import environment_info
 
     meta["environment"] = environment_info()
     with open(stem + ".json", "w") as f:

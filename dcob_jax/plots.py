@@ -5,8 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dcob_jax.results import learning_curves
-from dcob_jax.runner import RunResult
+from dcob_jax.results import RunResult, learning_curves
 
 
 def _smooth(y: np.ndarray, w: int) -> np.ndarray:

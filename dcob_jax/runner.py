@@ -24,7 +24,7 @@ import json
 import os
 import sys
 import time
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -35,6 +35,8 @@ from dcob_jax.checks import check_positive_int
 from dcob_jax.learner.config import LearnerConfig, LearnerHyper, validate_hyper
 from dcob_jax.learner_loop import Shared, WorldProgram, WorldState
 from dcob_jax.ngnet import BasisSet, to_device
+from dcob_jax.results.io import (RunResult, atomic_json, atomic_savez, environment_info,
+                                 json_default, save_result)
 
 WORLD_AXIS = "worlds"
 
@@ -217,101 +219,10 @@ def make_train(program: WorldProgram, slots_per_chunk: int = 256):
     return train
 
 
-# --------------------------------------------------------------------------------------------
-# Results
-# --------------------------------------------------------------------------------------------
-
-
-class RunResult(NamedTuple):
-    """Per-world, per-episode outcomes of a run (NumPy), with labels and timings."""
-
-    returns: np.ndarray  # (W, E) undiscounted return per episode; NaN where not completed
-    ep_len: np.ndarray  # (W, E) task steps per episode
-    ep_actions: np.ndarray  # (W, E) actions per episode
-    ep_end: np.ndarray  # (W, E) END_* bits
-    completed: np.ndarray  # (W,) episodes completed
-    diverged: np.ndarray  # (W,) bool
-    diverged_at: np.ndarray  # (W,) episode at which a world blew up (−1: never)
-    labels: dict
-    info: dict  # timings, device, versions, chunks
-
-
 def result_from_state(state: WorldState, worlds: Worlds, info: dict) -> RunResult:
     g = lambda a: np.asarray(jax.device_get(a))  # noqa: E731
     return RunResult(g(state.returns), g(state.ep_len), g(state.ep_actions), g(state.ep_end),
                      g(state.n_eps), g(state.diverged), g(state.diverged_at), worlds.labels(), info)
-
-
-def save_result(path: str, result: RunResult) -> None:
-    """Write the per-episode arrays as npz (atomically) and the rest as JSON beside it."""
-    arrays = dict(returns=result.returns, ep_len=result.ep_len, ep_actions=result.ep_actions,
-                  ep_end=result.ep_end, completed=result.completed, diverged=result.diverged,
-                  diverged_at=result.diverged_at, set_index=result.labels["set_index"],
-                  hyper_index=result.labels["hyper_index"], seed=result.labels["seed"],
-                  set_names=np.asarray(result.labels["set_names"]))
-    _atomic_savez(path, arrays)
-
-
-def load_result(path: str) -> RunResult:
-    with np.load(path, allow_pickle=False) as z:
-        labels = dict(set_index=z["set_index"], hyper_index=z["hyper_index"], seed=z["seed"],
-                      set_names=[str(s) for s in z["set_names"]])
-        res = RunResult(z["returns"], z["ep_len"], z["ep_actions"], z["ep_end"], z["completed"],
-                        z["diverged"], z["diverged_at"], labels, {})
-    meta = os.path.splitext(path)[0] + ".json"
-    if os.path.exists(meta):
-        with open(meta) as f:
-            res = res._replace(info=json.load(f))
-    return res
-
-
-def _atomic_savez(path: str, arrays: dict) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
-    os.replace(tmp, path)
-
-
-def _atomic_json(path: str, obj: dict) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=True, default=_json_default)
-    os.replace(tmp, path)
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
-
-
-def environment_info() -> dict:
-    """Device, platform and library versions, for every result file."""
-    import platform
-
-    info = dict(jax=jax.__version__, numpy=np.__version__, python=platform.python_version(),
-                backend=jax.default_backend(),
-                devices=[f"{d.platform}:{getattr(d, 'device_kind', '?')}" for d in jax.devices()],
-                device_kind=jax.devices()[0].device_kind, cpu_count=os.cpu_count(),
-                host=platform.node())
-    try:
-        import jaxlib
-
-        info["jaxlib"] = jaxlib.__version__
-    except Exception:  # pragma: no cover
-        pass
-    from importlib import metadata
-
-    for dist in ("mujoco", "mujoco-mjx", "optax", "chex"):
-        try:
-            info[dist] = metadata.version(dist)
-        except metadata.PackageNotFoundError:
-            pass
-    return info
 
 
 # --------------------------------------------------------------------------------------------
@@ -344,7 +255,7 @@ def fingerprint(exp: Experiment, slots_per_chunk: int) -> str:
     blob = json.dumps(dict(meta=exp.metadata, slots=slots_per_chunk,
                            seed=w.seed.tolist(), set_index=w.set_index.tolist(),
                            hyper_index=w.hyper_index.tolist()),
-                      sort_keys=True, default=_json_default)
+                      sort_keys=True, default=json_default)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -555,9 +466,9 @@ def _write(paths, full, positions, is_pad, worlds, info, chunks, run_s, fp, chec
         arrays = _state_arrays(full)
         arrays.update(__fingerprint__=np.asarray(fp), __chunks__=np.asarray(chunks),
                       __run_s__=np.asarray(run_s), __positions__=positions, __is_pad__=is_pad)
-        _atomic_savez(paths["ckpt"], arrays)
+        atomic_savez(paths["ckpt"], arrays)
     res = result_from_state(full, worlds, info)
     save_result(paths["npz"], res)
     meta = dict(info, chunks=chunks, run_s=run_s, completed_episodes=int(res.completed.sum()),
                 diverged_worlds=np.flatnonzero(res.diverged).tolist())
-    _atomic_json(paths["json"], meta)
+    atomic_json(paths["json"], meta)

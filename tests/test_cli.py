@@ -5,7 +5,7 @@ import json
 import numpy as np
 
 from dcob_jax.cli import humanoid_main, nav_main
-from dcob_jax.runner import load_result
+from dcob_jax.results import load_result
 
 
 def test_nav_command_end_to_end(tmp_path, capsys):

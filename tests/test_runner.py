@@ -16,7 +16,8 @@ from dcob_jax.learner_loop import END_TERMINAL
 from dcob_jax.learner.config import LearnerHyper
 from dcob_jax.presets import nav_config
 from dcob_jax.experiments import nav_experiment
-from dcob_jax.results import format_summary, learning_curves, summarise
+from dcob_jax.results import format_summary, learning_curves, load_result, summarise
+from dcob_jax.results.io import json_default
 
 GOAL_SEQ = {
     "paper": [34, 34, 42, 42, 51, 51, 51, 52, 52, 44, 44, 36, 36, 28, 28, 20, 21, 21, 29, 29, 38],
@@ -123,7 +124,7 @@ def test_resume_equals_uninterrupted(small_exp, tmp_path):
     assert len(full.info["batch_history"]) > 1  # the batch shrank on the way
     for name in ("returns", "ep_len", "ep_actions", "ep_end", "completed"):
         assert np.array_equal(getattr(full, name), getattr(resumed, name), equal_nan=True), name
-    on_disk = runner.load_result(str(tmp_path / "b" / "run.npz"))
+    on_disk = load_result(str(tmp_path / "b" / "run.npz"))
     assert np.array_equal(on_disk.returns, full.returns, equal_nan=True)
     meta = json.loads((tmp_path / "b" / "run.json").read_text())
     assert meta["environment"]["jax"] == jax.__version__ and "compile_s" in meta and "run_s" in meta
@@ -220,6 +221,6 @@ def test_unknown_override_is_named():
 
 
 def test_experiment_metadata_is_json_ready(small_exp):
-    text = json.dumps(small_exp.metadata, default=runner._json_default)
+    text = json.dumps(small_exp.metadata, default=json_default)
     assert "distance_norm" in text and "jittered_grid" in text
     assert dataclasses.is_dataclass(small_exp.program)

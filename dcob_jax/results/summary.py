@@ -9,7 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dcob_jax.runner import RunResult
+from dcob_jax.results.io import RunResult
 
 # two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1 … 30
 _T975 = [12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
