@@ -7,7 +7,7 @@ import pathlib
 import numpy as np
 import pytest
 
-from dcob_jax.ngnet_file import load_ngnet
+from dcob_jax.bf import load_ngnet
 
 DATA = pathlib.Path(__file__).resolve().parents[1] / "dcob_jax" / "data"
 
@@ -39,7 +39,7 @@ def test_default_humanoid_bf_is_the_shipped_set():
 
 
 def test_bad_pipeline_arguments(capsys):
-    from dcob_jax.bf_pipeline import main
+    from dcob_jax.bf.command import main
 
     assert main(["--episodes", "0"]) == 2
     assert "episodes: got 0" in capsys.readouterr().err
@@ -52,7 +52,7 @@ def test_bad_pipeline_arguments(capsys):
 @pytest.mark.mjx
 def test_pipeline_end_to_end_is_deterministic(tmp_path):
     pytest.importorskip("mujoco")
-    from dcob_jax.bf_pipeline import main
+    from dcob_jax.bf.command import main
 
     args = ["--episodes", "6", "--seconds", "1.0", "--units", "5", "--max-iter", "20", "--no-plots"]
     assert main(args + ["--out", str(tmp_path / "a")]) == 0

@@ -9,7 +9,7 @@ import pytest
 
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import features, jittered_grid, log_gaussians, make_basis_set, to_device
-from dcob_jax.ngnet_file import format_ngnet, load_ngnet, parse_ngnet, save_ngnet, units_from_basis
+from dcob_jax.bf import format_ngnet, load_ngnet, parse_ngnet, save_ngnet, units_from_basis
 
 X_S = (-0.80, 0.10)
 X_G = (0.75, 0.00)

@@ -7,12 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dcob_jax import ngnet_em as em_mod
-from dcob_jax.ngnet_em import (EIG_MIN, Units, default_capacity, delete_units, divide_unit,
-                               divide_units, division_draws, e_step, em, fit, kmeans_init,
-                               kmeans_units, log_joint, m_step, make_units, mean_log_likelihood,
-                               prepare_data, stopping_rule, to_ngnet_units)
-from dcob_jax.ngnet_file import load_ngnet, save_ngnet
+from dcob_jax.bf import recipe as em_mod
+from dcob_jax.bf import (EIG_MIN, default_capacity, delete_units, divide_unit, divide_units,
+                         division_draws, e_step, em, fit, kmeans_init, kmeans_units, load_ngnet,
+                         log_joint, m_step, make_units, mean_log_likelihood, prepare_data,
+                         save_ngnet, stopping_rule, to_ngnet_units)
+from dcob_jax.bf import UnitSlots as Units
 
 # --------------------------------------------------------------------------------------------
 # §7.1: one EM iteration on the tiny data set (N = 1, U = 0, D = 1, M = 2, T = 6)

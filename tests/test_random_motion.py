@@ -9,7 +9,7 @@ pytest.importorskip("mujoco")
 
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
-from dcob_jax.humanoid import random_motion as rm  # noqa: E402
+from dcob_jax.bf import random_motion as rm  # noqa: E402
 
 pytestmark = pytest.mark.mjx
 

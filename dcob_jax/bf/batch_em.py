@@ -1,0 +1,258 @@
+"""Batch ("off-line") EM of the NGnet (`ngnet_em.md` §3): the data in chunks, the E-step, the
+M-step, the EM loop and its stopping rule, exactly as the original (SkyAI ``oldngnet.cpp``).
+
+Q = Σ_t Σ_i P_it(old) ℓ_it(new) and L = Σ_t ln Σ_i exp ℓ_it are tracked per iteration; the stopping
+rule is the original's moving-average rule (§3.3). One EM iteration is one compiled call (M-step
+from the previous posteriors, then one pass over the data: E-step, L, Q and the next M-step's
+moments, :mod:`dcob_jax.bf.em_kernels`); the host loop around it checks the stopping rule.
+
+Float64. Every public entry point runs its JAX work inside ``jax.enable_x64(True)`` (a context
+manager; the global flag is left as it was) and returns NumPy float64 arrays.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dcob_jax.bf._validate import check_float, check_int, check_xuy
+from dcob_jax.bf.em_kernels import (COV_SHIFTS, _e_pass_jit, _em_iteration, _log_joint_all,
+                                    _m_step)
+from dcob_jax.bf.units import NGnetUnits, UnitSlots, check_units, units_from_ngnet
+
+# The project's choices (§3.3, §6.3).
+REG_SCALE = 1e-6
+MVF_SIZE = 5
+PRECISION = 1e-5
+MAX_ITER = 1000
+
+
+class EMData(NamedTuple):
+    """T samples split into chunks of B (zero-padded; ``valid`` is 1 for real samples, 0 for pads).
+
+    x: (n_chunks, B, N); xt: (n_chunks, B, K) with x̃ = [x; u; 1]; y: (n_chunks, B, D);
+    valid: (n_chunks, B) float 0/1; x_mean: (N,) mean of x; count: () T as float64. The last two
+    are computed on the host by :func:`prepare_data` (a data-wide reduction inside the compiled
+    iteration intermittently wedged XLA:CPU's thread pool, jax 0.10.2).
+    """
+
+    x: np.ndarray
+    xt: np.ndarray
+    y: np.ndarray
+    valid: np.ndarray
+    x_mean: np.ndarray
+    count: np.ndarray
+
+    @property
+    def num_samples(self) -> int:
+        return int(self.count)
+
+
+class EMTrace(NamedTuple):
+    """One EM run (§3.3). Q and L are NumPy float64.
+
+    q:             (k,)    Q_1 … Q_k, Q_j = Σ_t Σ_i P_it(θ_{j−1}) ℓ_it(θ_j)
+    log_lik:       (k+1,)  L_0 … L_k, L_j = Σ_t ln Σ_i P(x_t, y_t, i | θ_j)
+    q_before:      Q_0 = Σ P(θ_0) ℓ(θ_0)
+    iterations:    k (M-steps performed)
+    converged:     True if the stopping rule fired, False if ``max_iter`` was reached
+    sum_posterior: (C,)    Σ_t P_it at the returned θ_k (0 for inactive slots), for deletion (§4)
+    """
+
+    q: np.ndarray
+    log_lik: np.ndarray
+    q_before: float
+    iterations: int
+    converged: bool
+    sum_posterior: np.ndarray
+
+
+
+def _default_chunk() -> int:
+    return 2048 if jax.default_backend() == "cpu" else 16384
+
+
+# --------------------------------------------------------------------------------------------
+# Host-side constructors and conversions
+# --------------------------------------------------------------------------------------------
+
+
+def prepare_data(x, u, y, *, chunk_size: int | None = None) -> EMData:
+    """Validate (T, N) x, (T, U) u or None, (T, D) y and split them into zero-padded chunks.
+
+    Raises ValueError naming the parameter for non-2-D or non-numeric arrays, NaN/inf, and row
+    counts of u or y that differ from x. B = min(chunk_size, T); default chunk_size 2048 on CPU,
+    16384 on an accelerator.
+    """
+    x, u, y = check_xuy(x, u, y)
+    chunk = _default_chunk() if chunk_size is None else check_int("chunk_size", chunk_size, 1)
+    t = x.shape[0]
+    b = min(chunk, t)
+    nc = -(-t // b)
+    pad = nc * b - t
+    xt = np.concatenate([x, u, np.ones((t, 1))], axis=1)
+
+    def _chunks(a):
+        a = np.concatenate([a, np.zeros((pad,) + a.shape[1:])], axis=0)
+        return a.reshape((nc, b) + a.shape[1:])
+
+    valid = np.concatenate([np.ones(t), np.zeros(pad)])
+    return EMData(_chunks(x), _chunks(xt), _chunks(y), valid.reshape(nc, b), x.mean(axis=0),
+                  np.asarray(float(t)))
+
+
+
+def _to_host(tree):
+    return jax.tree_util.tree_map(lambda a: np.asarray(a), tree)
+
+
+def _to_device(tree):
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a), tree)
+
+
+
+def stopping_rule(q, *, mvf_size: int = MVF_SIZE, precision: float = PRECISION) -> bool:
+    """The original's stopping rule (§3.3) after iteration k = len(q), q = (Q_1, …, Q_k).
+
+    Stop when mean_{j=k−m+1..k} |Q_j − Q_{j−1}| ≤ precision · mean_{j=k−m+1..k} |Q_j|, m =
+    ``mvf_size``. As in the original (whose filters start from Q_0 = −REAL_MAX), |ΔQ_1| counts as
+    infinite, so the rule can fire from iteration m + 1 on. The caller also stops at ``max_iter``.
+    """
+    q = np.asarray(q, np.float64)
+    if q.size < mvf_size + 1:
+        return False
+    w = q[-(mvf_size + 1):]
+    return bool(np.mean(np.abs(np.diff(w))) <= precision * np.mean(np.abs(w[1:])))
+
+
+def log_joint(units: UnitSlots, data: EMData) -> np.ndarray:
+    """ℓ_it = ln P(x_t, y_t, i | θ) of §2 for all samples and slots, (T, C); −∞ for inactive."""
+    units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
+    t = data.num_samples
+    with jax.enable_x64(True):
+        ell = _log_joint_all(_to_device(units), _to_device(data))
+        ell = np.asarray(ell)
+    return ell.reshape(-1, ell.shape[-1])[:t]
+
+
+def e_step(units: UnitSlots, data: EMData):
+    """E-step (§3.1): (posterior (T, C) floored at 10⁻³⁰⁰, 0 for inactive; L; Q = Σ P ℓ)."""
+    units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
+    t = data.num_samples
+    with jax.enable_x64(True):
+        l_tot, q_tot, _, p = _e_pass_jit(_to_device(units), _to_device(data))
+        p, l_tot, q_tot = np.asarray(p), float(l_tot), float(q_tot)
+    return p.reshape(-1, p.shape[-1])[:t], l_tot, q_tot
+
+
+def _reg_diag(reg_scale: float, x_var: np.ndarray) -> np.ndarray:
+    return reg_scale * np.asarray(x_var, np.float64)
+
+
+def training_variance(data: EMData) -> np.ndarray:
+    """Per-coordinate variance of x over the valid samples, (N,) (the regulariser's scale, §6.3)."""
+    x = np.asarray(data.x).reshape(-1, data.x.shape[-1])[np.asarray(data.valid).reshape(-1) > 0]
+    return np.var(x, axis=0)
+
+
+def _check_shift(cov_shift: str) -> bool:
+    if cov_shift not in COV_SHIFTS:
+        raise ValueError(f"cov_shift: got {cov_shift!r}; allowed values are 'unit', 'mean'")
+    return cov_shift == "mean"
+
+
+def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_shift,
+               progress=None, label="EM"):
+    """EM phase on device arrays: initial E-step, then iterations until the stopping rule."""
+    l0, q0, mom, p = _e_pass_jit(units_d, data_d, common_shift)
+    qs, ls = [], [float(l0)]
+    converged = False
+    t0 = time.perf_counter()
+    for it in range(max_iter):
+        units_d, mom, p, q, l_ = _em_iteration(units_d, mom, p, data_d, reg_d, common_shift)
+        qs.append(float(q))
+        ls.append(float(l_))
+        if not (math.isfinite(qs[-1]) and math.isfinite(ls[-1])):
+            raise FloatingPointError(f"{label}: non-finite Q or L at iteration {it + 1} "
+                                     f"(Q={qs[-1]}, L={ls[-1]})")
+        if progress is not None and (it < 3 or (it + 1) % 25 == 0):
+            progress(f"{label}: iteration {it + 1}: Q={qs[-1]:.10g} L={ls[-1]:.10g} "
+                     f"({(time.perf_counter() - t0) / (it + 1):.3g} s/iter)")
+        if stopping_rule(qs, mvf_size=mvf_size, precision=precision):
+            converged = True
+            break
+    trace = EMTrace(np.array(qs), np.array(ls), float(q0), len(qs), converged,
+                    np.asarray(mom.s0))
+    return units_d, trace
+
+
+def em(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_diag=None,
+       max_iter: int = MAX_ITER, mvf_size: int = MVF_SIZE, precision: float = PRECISION,
+       cov_shift: str = "unit",
+       progress: Callable[[str], None] | None = None) -> tuple[UnitSlots, EMTrace]:
+    """Batch EM (§3) from ``units`` until the stopping rule (§3.3) or ``max_iter`` iterations.
+
+    The regulariser added to every Σ_i's diagonal after each M-step is ``reg_diag`` (N,) if given,
+    else ``reg_scale`` × the variance of each x coordinate over ``data`` (§6.3; 0 disables).
+    ``cov_shift`` picks the point the covariance moments are accumulated about (see
+    :data:`COV_SHIFTS`). Returns the final units (NumPy, same capacity) and an :class:`EMTrace`.
+    """
+    common_shift = _check_shift(cov_shift)
+    units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
+    max_iter = check_int("max_iter", max_iter, 1)
+    mvf_size = check_int("mvf_size", mvf_size, 1)
+    precision = check_float("precision", precision, 0.0)
+    if reg_diag is None:
+        reg_diag = _reg_diag(check_float("reg_scale", reg_scale, 0.0), training_variance(data))
+    reg_diag = np.asarray(reg_diag, np.float64)
+    if reg_diag.shape != (data.x.shape[2],) or not np.all(np.isfinite(reg_diag)) \
+            or np.any(reg_diag < 0):
+        raise ValueError(f"reg_diag: expected {data.x.shape[2]} finite non-negative values")
+    with jax.enable_x64(True):
+        units_d, trace = _em_device(_to_device(units), _to_device(data), jnp.asarray(reg_diag),
+                                    max_iter=max_iter, mvf_size=mvf_size, precision=precision,
+                                    common_shift=common_shift, progress=progress)
+        units = _to_host(units_d)
+    return UnitSlots(*units), trace
+
+
+def m_step(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_diag=None,
+           cov_shift: str = "unit") -> UnitSlots:
+    """One M-step (§3.2, plus the §6.3 regulariser) from the posteriors of ``units`` on ``data``."""
+    common_shift = _check_shift(cov_shift)
+    units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
+    if reg_diag is None:
+        reg_diag = _reg_diag(check_float("reg_scale", reg_scale, 0.0), training_variance(data))
+    with jax.enable_x64(True):
+        units_d, data_d = _to_device(units), _to_device(data)
+        _, _, mom, _ = _e_pass_jit(units_d, data_d, common_shift)
+        new = _m_step_jit(mom, units_d, jnp.asarray(reg_diag, jnp.float64), data_d.count)
+        new = _to_host(new)
+    return UnitSlots(*new)
+
+
+_m_step_jit = jax.jit(_m_step)
+
+
+def mean_log_likelihood(ng: NGnetUnits, x, u, y, *, s_y=None, chunk_size: int | None = None):
+    """L/T of a fitted NGnet on (x, u, y), with y divided by ``s_y`` as in :func:`fit` (§6.7)."""
+    x, u, y = check_xuy(x, u, y)
+    if s_y is not None:
+        s_y = np.asarray(s_y, np.float64).reshape(-1)
+        if s_y.shape != (y.shape[1],) or np.any(~(s_y > 0)):
+            raise ValueError(f"s_y: expected {y.shape[1]} positive values; got {s_y.shape}")
+        y = y / s_y
+    units = units_from_ngnet(ng)
+    if units.mu.shape[1] != x.shape[1] or units.wt.shape[1:] != (y.shape[1],
+                                                                  x.shape[1] + u.shape[1] + 1):
+        raise ValueError(f"x/u/y: dimensions {x.shape[1]}/{u.shape[1]}/{y.shape[1]} do not match "
+                         f"the units (mu {units.mu.shape}, wt {units.wt.shape})")
+    data = prepare_data(x, u, y, chunk_size=chunk_size)
+    _, l_tot, _ = e_step(units, data)
+    return l_tot / x.shape[0]
+
