@@ -2,7 +2,10 @@
 
 import hashlib
 import json
+import os
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -65,3 +68,213 @@ def test_pipeline_end_to_end_is_deterministic(tmp_path):
     assert ma["data"]["train_samples"] + ma["data"]["val_samples"] == 6 * 200 // 2
     assert ma["checks"]["durations_from_x0_ticks"]["min"] >= 1
     assert len(ma["em"]["phases"]) == 4 and ma["em"]["phases"][0]["iterations"] >= 1
+
+
+# --------------------------------------------------------------------------------------------
+# dcob-ngnet-em: safe defaults, checks before any work, one-line errors (issue 9 items 1, 3, 4, 8)
+# --------------------------------------------------------------------------------------------
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def no_simulation(monkeypatch, tmp_path):
+    """Run the command in an empty folder; simulating at all is a test failure."""
+    from dcob_jax.bf import random_motion
+
+    def simulated(*a, **k):
+        raise AssertionError("simulated before the arguments were checked")
+
+    monkeypatch.setattr(random_motion, "generate_data", simulated)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def _one_error_line(capsys, flag: str) -> str:
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"dcob-ngnet-em: error: {flag}"), err
+    return lines[0]
+
+
+def test_help_shows_every_default_one_line_per_option():
+    from dcob_jax.bf.command import build_parser
+
+    p = build_parser()
+    text = p.format_help()
+    options = [a for a in p._actions if a.option_strings and a.dest != "help"]
+    lines = text.splitlines()
+    start = next(i for i, s in enumerate(lines) if s.startswith("options"))
+    body = [s for s in lines[start + 1:] if s.strip()]
+    assert len(body) == len(options) + 1  # one line per option, plus -h/--help
+    for a in options:
+        line = next(s for s in body if s.lstrip().startswith(a.option_strings[0] + " ")
+                    or s.strip().startswith(a.option_strings[0]))
+        assert "(default" in line, line
+
+
+def test_default_output_is_runs_bf_never_the_shipped_data():
+    from dcob_jax.bf.command import build_parser
+
+    out = build_parser().parse_args([]).out
+    assert pathlib.Path(out) == pathlib.Path("runs") / "bf"
+    assert DATA not in pathlib.Path(out).resolve().parents
+
+
+def _modules_after_help(code_prefix: str) -> set:
+    code = code_prefix + (
+        "from dcob_jax.bf import command\n"
+        "try:\n    command.main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "print('MODULES', *sorted(m for m in ('jax', 'mujoco', 'numpy') if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "usage: dcob-ngnet-em" in out.stdout
+    line = next(s for s in out.stdout.splitlines() if s.startswith("MODULES"))
+    return set(line.split()[1:])
+
+
+def test_help_imports_neither_jax_nor_mujoco():
+    # The command module and the bf package alone (dcob_jax/__init__ is not the command's).
+    stub = ("import sys, types\n"
+            f"pkg = types.ModuleType('dcob_jax'); pkg.__path__ = [{str(ROOT / 'dcob_jax')!r}]\n"
+            "sys.modules['dcob_jax'] = pkg\n")
+    assert _modules_after_help(stub) == set()
+
+
+@pytest.mark.xfail(strict=True, reason="dcob_jax/__init__.py imports JAX eagerly (issue 10 item "
+                   "5, not the bf package's); remove this mark when the package import is light")
+def test_console_script_help_imports_no_jax():
+    assert "jax" not in _modules_after_help("import sys\nfrom dcob_jax.cli import ngnet_em_main\n")
+
+
+@pytest.mark.parametrize("args,flag", [
+    (["--val-fraction", "1.5"], "--val-fraction: got 1.5"),
+    (["--val-fraction", "0"], "--val-fraction: got 0.0"),
+    (["--batch", "0"], "--batch: got 0"),
+    (["--episodes", "1"], "--episodes: got 1"),
+    (["--keep-every", "0"], "--keep-every: got 0"),
+    (["--max-iter", "0"], "--max-iter: got 0"),
+    (["--chunk-size", "0"], "--chunk-size: got 0"),
+    (["--save-max", "0"], "--save-max: got 0"),
+    (["--seed", "-1"], "--seed: got -1"),
+    (["--seconds", "0.001"], "--seconds: got 0.001"),
+    (["--preset", "fast"], "--preset: got 'fast'"),
+    (["--episodes", "8", "--seconds", "1"], "--units: got 200"),
+    (["--episodes", "8", "--seconds", "1", "--units", "15"], "--units: got 15"),
+])
+def test_bad_flags_fail_before_simulating(no_simulation, capsys, args, flag):
+    from dcob_jax.bf.command import main
+
+    assert main(args) == 2
+    line = _one_error_line(capsys, flag)
+    assert "min_cluster" not in line and " x:" not in line
+    assert not (no_simulation / "runs").exists()  # nothing created either
+
+
+def test_units_bound_is_the_datas():
+    # 8 episodes × 200 ticks, every 2nd kept, 1 held out: 700 training samples → 14 units of 50.
+    from dcob_jax.bf.command import build_parser, check_data_size
+
+    check_data_size(build_parser().parse_args("--episodes 8 --seconds 1 --units 14".split()))
+
+
+@pytest.mark.parametrize("episodes,ticks,keep_every,val_fraction",
+                         [(8, 200, 2, 0.1), (5, 7, 3, 0.3), (2, 1, 1, 0.5), (256, 4000, 2, 0.1)])
+def test_planned_samples_match_the_samples(episodes, ticks, keep_every, val_fraction):
+    from dcob_jax.bf.command import build_parser, planned_training_samples
+    from dcob_jax.bf.random_motion import to_samples
+
+    xs = np.zeros((episodes, ticks + 1, 21))
+    us = np.zeros((episodes, ticks, 5))
+    d = to_samples(xs, us, np.zeros((episodes, ticks), bool), keep_every=keep_every,
+                   val_fraction=val_fraction)
+    args = build_parser().parse_args(["--episodes", str(episodes), "--seconds", str(ticks * 0.005),
+                                      "--keep-every", str(keep_every),
+                                      "--val-fraction", str(val_fraction)])
+    assert planned_training_samples(args, 0.005) == d.x.shape[0]
+
+
+SMALL = ["--episodes", "8", "--seconds", "1", "--units", "4"]
+
+
+@pytest.fixture
+def checked_only(no_simulation, monkeypatch):
+    """As no_simulation, and the MuJoCo check passes (these tests are about the outputs)."""
+    from dcob_jax.bf import command
+
+    monkeypatch.setattr(command, "check_simulator", lambda: None)
+    return no_simulation
+
+
+def test_refuses_to_overwrite_a_set_without_force(checked_only, capsys):
+    from dcob_jax.bf.command import main
+
+    out = checked_only / "sets"
+    out.mkdir()
+    (out / "humanoid_bf_paper.dat").write_text("end\n")
+    assert main(SMALL + ["--out", str(out)]) == 2
+    assert "--force" in _one_error_line(capsys, "--out: ")
+    assert (out / "humanoid_bf_paper.dat").read_text() == "end\n"
+    with pytest.raises(AssertionError, match="simulated"):  # with --force it gets to work
+        main(SMALL + ["--out", str(out), "--force"])
+
+
+def test_out_is_a_file_or_under_a_file(checked_only, capsys):
+    from dcob_jax.bf.command import main
+
+    f = checked_only / "afile"
+    f.write_text("x")
+    assert main(SMALL + ["--out", str(f)]) == 2
+    assert "is a file" in _one_error_line(capsys, "--out: ")
+    assert main(SMALL + ["--out", str(f / "sub")]) == 2
+    assert "which is a file" in _one_error_line(capsys, "--out: ")
+    assert main(SMALL + ["--out", str(checked_only / "ok"), "--save-data", str(f / "d.npz")]) == 2
+    _one_error_line(capsys, "--save-data: ")
+
+
+def test_out_not_writable(checked_only, capsys, monkeypatch):
+    from dcob_jax.bf import command
+
+    def read_only_fs(folder):
+        raise OSError(30, "Read-only file system")
+
+    monkeypatch.setattr(command, "probe_writable", read_only_fs)
+    assert command.main(SMALL + ["--out", str(checked_only / "ro")]) == 2
+    assert "Read-only file system" in _one_error_line(capsys, "--out: cannot write")
+
+
+@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root can write anywhere")
+def test_out_read_only_folder(checked_only, capsys):
+    from dcob_jax.bf.command import main
+
+    ro = checked_only / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        assert main(SMALL + ["--out", str(ro)]) == 2
+        _one_error_line(capsys, "--out: cannot write")
+    finally:
+        ro.chmod(0o700)
+
+
+def test_missing_mujoco_names_the_extra(no_simulation, capsys, monkeypatch):
+    from dcob_jax.bf.command import main
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # `import mujoco` now fails
+    assert main(SMALL + ["--out", str(no_simulation / "o")]) == 2
+    assert "pip install 'dcob_jax[mjx]'" in _one_error_line(capsys, "")
+    assert not (no_simulation / "o").exists()
+
+
+def test_interrupt_is_one_line_and_exit_130(checked_only, capsys, monkeypatch):
+    from dcob_jax.bf import command, random_motion
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(random_motion, "generate_data", interrupted)
+    assert command.main(SMALL + ["--out", str(checked_only / "o")]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "interrupted" in err[0] and "Traceback" not in err[0]

@@ -208,10 +208,10 @@ def check_outputs(args) -> None:
 
 
 def check_args(args) -> None:
-    """Every check, in the order: numbers, simulator, data size, outputs (which creates --out)."""
+    """Every check, in the order: numbers, data size, simulator, outputs (which creates --out)."""
     check_numbers(args)
-    check_simulator()
     check_data_size(args)
+    check_simulator()
     check_outputs(args)
 
 
