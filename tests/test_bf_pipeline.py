@@ -278,3 +278,16 @@ def test_interrupt_is_one_line_and_exit_130(checked_only, capsys, monkeypatch):
     assert command.main(SMALL + ["--out", str(checked_only / "o")]) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "interrupted" in err[0] and "Traceback" not in err[0]
+
+
+def test_load_ngnet_names_the_file_for_a_folder_binary_or_missing(tmp_path):
+    from dcob_jax.bf import load_ngnet
+
+    with pytest.raises(ValueError, match=r"^bf_file: .* is a folder"):
+        load_ngnet(tmp_path)
+    npz = tmp_path / "set.npz"
+    np.savez_compressed(npz, mu=np.zeros(3))
+    with pytest.raises(ValueError, match=r"^bf_file: .*set\.npz is not an NGnet \.dat file"):
+        load_ngnet(npz)
+    with pytest.raises(ValueError, match=r"^bf_file: cannot read .*nothing\.dat"):
+        load_ngnet(tmp_path / "nothing.dat")

@@ -1,37 +1,10 @@
-"""Host-side checks of the bf package's arguments (before anything is traced): numbers and the
-(x, u, y) data arrays. Each raises a ValueError whose message starts with the parameter's name."""
+"""Host-side checks of the EM's data arrays (x, u, y), before anything is traced. Each raises a
+ValueError whose message starts with the parameter's name. Numbers are checked with
+:mod:`dcob_jax.checks`; the unit arrays by :func:`dcob_jax.bf.units.check_units`."""
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
-
-
-def check_int(name: str, v, lo: int) -> int:
-    """An integer ≥ lo (bool is not an integer here)."""
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise ValueError(f"{name}: got {v!r}; expected an integer >= {lo}")
-    return int(v)
-
-
-def check_float(name: str, v, lo: float, hi: float = math.inf) -> float:
-    """A finite number in [lo, hi] (hi may be inf, the value itself must be finite)."""
-    if isinstance(v, bool):
-        raise ValueError(f"{name}: got {v!r}; expected a number")
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: got {v!r}; expected a number") from None
-    if not math.isfinite(f) or f < lo or f > hi:
-        raise ValueError(f"{name}: got {v!r}; expected a finite number in [{lo}, {hi}]")
-    return f
-
-
-def check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: got {seed!r}; expected a non-negative integer")
-    return int(seed)
 
 
 def as_matrix(name: str, a, rows: int | None = None) -> np.ndarray:

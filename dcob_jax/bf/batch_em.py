@@ -20,7 +20,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcob_jax.bf._validate import check_float, check_int, check_xuy
+from dcob_jax.bf._validate import check_xuy
+from dcob_jax.checks import check_int, check_range
 from dcob_jax.bf.em_kernels import (COV_SHIFTS, _e_pass_jit, _em_iteration, _log_joint_all,
                                     _m_step)
 from dcob_jax.bf.units import NGnetUnits, UnitSlots, check_units, units_from_ngnet
@@ -206,9 +207,10 @@ def em(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_diag
     units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
     max_iter = check_int("max_iter", max_iter, 1)
     mvf_size = check_int("mvf_size", mvf_size, 1)
-    precision = check_float("precision", precision, 0.0)
+    precision = check_range("precision", precision, 0.0, None)
     if reg_diag is None:
-        reg_diag = _reg_diag(check_float("reg_scale", reg_scale, 0.0), training_variance(data))
+        reg_scale = check_range("reg_scale", reg_scale, 0.0, None)
+        reg_diag = _reg_diag(reg_scale, training_variance(data))
     reg_diag = np.asarray(reg_diag, np.float64)
     if reg_diag.shape != (data.x.shape[2],) or not np.all(np.isfinite(reg_diag)) \
             or np.any(reg_diag < 0):
@@ -227,7 +229,8 @@ def m_step(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_
     common_shift = _check_shift(cov_shift)
     units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
     if reg_diag is None:
-        reg_diag = _reg_diag(check_float("reg_scale", reg_scale, 0.0), training_variance(data))
+        reg_scale = check_range("reg_scale", reg_scale, 0.0, None)
+        reg_diag = _reg_diag(reg_scale, training_variance(data))
     with jax.enable_x64(True):
         units_d, data_d = _to_device(units), _to_device(data)
         _, _, mom, _ = _e_pass_jit(units_d, data_d, common_shift)

@@ -220,22 +220,6 @@ def check_args(args) -> None:
 # --------------------------------------------------------------------------------------------
 
 
-def _jsonable(o):
-    import numpy as np
-
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return o.tolist() if o.size <= 10000 else f"<array {o.shape}>"
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    return o
-
-
 def _save_subsample(args, data) -> None:
     import numpy as np
 
@@ -303,11 +287,11 @@ def run(args, argv) -> int:
         train_log_lik_per_sample=float(diag["log_lik_per_sample"]),
         val_log_lik_per_sample=float(val_ll),
         em=dict((k, v) for k, v in diag.items() if k not in ("sigma",)), checks=checks)
-    from dcob_jax.results.io import environment_info
+    from dcob_jax.results.io import environment_info, json_default
 
     meta["environment"] = environment_info()
     with open(stem + ".json", "w") as f:
-        json.dump(_jsonable(meta), f, indent=1)
+        json.dump(meta, f, indent=1, default=json_default)
     if not args.no_plots:
         from dcob_jax.bf.plots import plot_centres, plot_em
 

@@ -145,10 +145,23 @@ def parse_ngnet(text: str, source: str = "<string>") -> NGnetUnits:
 
 
 def load_ngnet(path: str | os.PathLike, *, dim: int | None = None) -> NGnetUnits:
-    """Read an NGnet file; with ``dim`` given, a file of another state dimension is an error."""
+    """Read an NGnet file; with ``dim`` given, a file of another state dimension is an error.
+
+    Every problem is a ValueError naming the file: missing, a folder, unreadable, not ASCII text
+    (e.g. an .npz given by mistake), or not in the grammar above.
+    """
     path = os.fspath(path)
-    with open(path, "r", encoding="ascii") as f:
-        units = parse_ngnet(f.read(), source=path)
+    try:
+        with open(path, "r", encoding="ascii") as f:
+            text = f.read()
+    except IsADirectoryError:
+        raise ValueError(f"bf_file: {path} is a folder, not an NGnet .dat file") from None
+    except UnicodeDecodeError as e:
+        raise ValueError(f"bf_file: {path} is not an NGnet .dat file (not ASCII text: byte "
+                         f"{e.object[e.start]:#04x} at offset {e.start})") from None
+    except OSError as e:
+        raise ValueError(f"bf_file: cannot read {path} ({e.strerror or e})") from None
+    units = parse_ngnet(text, source=path)
     if dim is not None and units.mu.shape[1] != dim:
         raise ValueError(f"bf_file: {path} has units of dimension {units.mu.shape[1]}; "
                          f"this task needs dimension {dim}")

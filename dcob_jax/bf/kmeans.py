@@ -10,7 +10,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from dcob_jax.bf._validate import as_matrix, check_float, check_int, check_seed
+from dcob_jax.bf._validate import as_matrix
+from dcob_jax.checks import check_int, check_range
 from dcob_jax.bf.batch_em import REG_SCALE, _reg_diag, prepare_data
 from dcob_jax.bf.em_kernels import EIG_MAX, EIG_MIN, _clip_eig, _sym
 from dcob_jax.bf.units import NGnetUnits, inv_spd
@@ -168,7 +169,7 @@ def _check_kmeans_args(t, num_units, kmeans_iters, min_cluster, reg_scale):
     if num_units * min_cluster > t:
         raise ValueError(f"min_cluster: num_units × min_cluster = {num_units * min_cluster} "
                          f"exceeds the T={t} samples")
-    reg_scale = check_float("reg_scale", reg_scale, 0.0)
+    reg_scale = check_range("reg_scale", reg_scale, 0.0, None)
     return num_units, kmeans_iters, min_cluster, reg_scale
 
 
@@ -190,7 +191,7 @@ def kmeans_init(x, *, num_units: int = 200, seed: int = 0, iters: int = KMEANS_I
     x = as_matrix("x", x)
     num_units, iters, min_cluster, reg_scale = _check_kmeans_args(
         x.shape[0], num_units, iters, min_cluster, reg_scale)
-    seed = check_seed(seed)
+    seed = check_int("seed", seed, 0)
     data = prepare_data(x, None, np.zeros((x.shape[0], 1)), chunk_size=chunk_size)
     reg = _reg_diag(reg_scale, np.var(x, axis=0))
     with jax.enable_x64(True):

@@ -14,7 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcob_jax.bf._validate import check_float, check_int, check_seed, check_xuy
+from dcob_jax.bf._validate import check_xuy
+from dcob_jax.checks import check_int, check_range
 from dcob_jax.bf.batch_em import (MAX_ITER, MVF_SIZE, PRECISION, REG_SCALE, _check_shift,
                                   _em_device, _reg_diag, _to_device, _to_host, prepare_data)
 from dcob_jax.bf.kmeans import KMEANS_ITERS, MIN_CLUSTER, _check_kmeans_args, _kmeans_device
@@ -62,18 +63,18 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
     common_shift = _check_shift(cov_shift)
     num_units, kmeans_iters, min_cluster, reg_scale = _check_kmeans_args(
         t, num_units, kmeans_iters, min_cluster, reg_scale)
-    seed = check_seed(seed)
+    seed = check_int("seed", seed, 0)
     cap = default_capacity(num_units) if capacity is None else capacity
     cap = check_int("capacity", cap, num_units)
     rounds = check_int("rounds", rounds, 0)
     mvf_size = check_int("mvf_size", mvf_size, 1)
-    precision = check_float("precision", precision, 0.0)
+    precision = check_range("precision", precision, 0.0, None)
     max_iter = check_int("max_iter", max_iter, 1)
     if divide_sig2 is not None:
-        divide_sig2 = check_float("divide_sig2", divide_sig2, 0.0)
-    divide_percentile = check_float("divide_percentile", divide_percentile, 0.0, 100.0)
-    divide_prob = check_float("divide_prob", divide_prob, 0.0, 1.0)
-    delete_threshold = check_float("delete_threshold", delete_threshold, 0.0)
+        divide_sig2 = check_range("divide_sig2", divide_sig2, 0.0, None)
+    divide_percentile = check_range("divide_percentile", divide_percentile, 0.0, 100.0)
+    divide_prob = check_range("divide_prob", divide_prob, 0.0, 1.0)
+    delete_threshold = check_range("delete_threshold", delete_threshold, 0.0, None)
     std_y = y.std(axis=0)
     s_y = np.where(std_y > 0, std_y, 1.0)
     data = prepare_data(x, u, y / s_y, chunk_size=chunk_size)

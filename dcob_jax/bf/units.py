@@ -20,7 +20,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dcob_jax.bf._validate import check_int
+from dcob_jax.checks import check_int
 from dcob_jax.ngnet import BasisSet, make_basis_set
 
 
