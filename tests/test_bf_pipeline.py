@@ -143,6 +143,20 @@ def test_help_imports_neither_jax_nor_mujoco():
     assert _modules_after_help(stub) == set()
 
 
+def test_command_caps_the_cpu_isa_before_any_jax_work():
+    # The shipped set was made with the cap that importing dcob_jax used to set; the command
+    # keeps it now that the import no longer does (numerics.cpu_batch_invariance).
+    code = ("import os, sys\n"
+            "os.environ.pop('XLA_FLAGS', None); os.environ.pop('DCOB_JAX_CPU_FMA', None)\n"
+            "from dcob_jax.bf import command\n"
+            "assert command.main(['--batch', '0']) == 2\n"
+            "print('FLAGS', os.environ.get('XLA_FLAGS', ''))\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                         env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "--xla_cpu_max_isa=AVX" in out.stdout
+
+
 @pytest.mark.xfail(strict=True, reason="dcob_jax/__init__.py imports JAX eagerly (issue 10 item "
                    "5, not the bf package's); remove this mark when the package import is light")
 def test_console_script_help_imports_no_jax():

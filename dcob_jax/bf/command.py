@@ -303,8 +303,18 @@ def run(args, argv) -> int:
     return 0
 
 
+def _cpu_numerics() -> None:
+    # The CPU cap that makes a world's rounding batch-invariant (numerics.cpu_batch_invariance),
+    # before the first JAX computation, as every command has it; DCOB_JAX_CPU_FMA=1 keeps FMA.
+    if not os.environ.get("DCOB_JAX_CPU_FMA"):
+        from dcob_jax.numerics import cpu_batch_invariance
+
+        cpu_batch_invariance()
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    _cpu_numerics()
     try:
         check_args(args)
         return run(args, argv)
