@@ -24,28 +24,53 @@ same alone, in any batch and on any number of host devices. The command-line too
 benchmarks call it; importing dcob_jax changes nothing.
 """
 
-from dcob_jax.action_sets import DCOBSet, GridSet, RadialSet, plan_action
-from dcob_jax.humanoid.config import HumanoidConfig
-from dcob_jax.learner.config import LearnerConfig, LearnerHyper
-from dcob_jax.navigation import NavConfig
-from dcob_jax.numerics import cpu_batch_invariance
-from dcob_jax.presets import humanoid_config, nav_config
-from dcob_jax.dcob import nearest_bf_distances
-from dcob_jax.ngnet import BasisSet, features, jittered_grid, log_gaussians, make_basis_set
-from dcob_jax.ngnet_file import load_ngnet, save_ngnet
-from dcob_jax.q_lambda import boltzmann_sample, peng_q_lambda, step_size, temperature
-from dcob_jax import navigation
-from dcob_jax.runner import make_train, run
-from dcob_jax.experiments import nav_experiment
-from dcob_jax.results import load_result, summarise
-from dcob_jax.plots import plot_learning_curves
+import importlib
+
+# name -> module that defines it. The names load on first use (PEP 562), so that importing
+# dcob_jax, or a command-line tool's parser, does not import JAX.
+_LAZY = {
+    "DCOBSet": "action_sets", "GridSet": "action_sets", "RadialSet": "action_sets",
+    "plan_action": "action_sets",
+    "HumanoidConfig": "humanoid.config",
+    "LearnerConfig": "learner.config", "LearnerHyper": "learner.config",
+    "NavConfig": "navigation",
+    "cpu_batch_invariance": "numerics",
+    "humanoid_config": "presets", "nav_config": "presets",
+    "nearest_bf_distances": "dcob",
+    "BasisSet": "ngnet", "features": "ngnet", "jittered_grid": "ngnet",
+    "log_gaussians": "ngnet", "make_basis_set": "ngnet",
+    "load_ngnet": "ngnet_file", "save_ngnet": "ngnet_file",
+    "boltzmann_sample": "q_lambda", "peng_q_lambda": "q_lambda", "step_size": "q_lambda",
+    "temperature": "q_lambda",
+    "make_train": "runner", "run": "runner",
+    "nav_experiment": "experiments",
+    "format_summary": "results", "load_result": "results", "summarise": "results",
+    "plot_learning_curves": "plots",
+}
+_SUBMODULES = ("navigation",)
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f"dcob_jax.{_LAZY[name]}"), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f"dcob_jax.{name}")
+    else:
+        raise AttributeError(f"module 'dcob_jax' has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "BasisSet", "DCOBSet", "GridSet", "HumanoidConfig", "LearnerConfig", "LearnerHyper",
     "NavConfig", "RadialSet", "cpu_batch_invariance", "boltzmann_sample", "features", "humanoid_config", "jittered_grid",
     "load_ngnet", "load_result", "log_gaussians", "make_basis_set", "make_train",
     "nav_config", "nav_experiment", "navigation", "nearest_bf_distances", "peng_q_lambda",
-    "plan_action", "plot_learning_curves", "run", "save_ngnet", "step_size", "summarise",
+    "format_summary", "plan_action", "plot_learning_curves", "run", "save_ngnet", "step_size", "summarise",
     "temperature",
 ]
 __version__ = "0.1.0"
