@@ -150,7 +150,7 @@ def test_dcob_learns_to_reach_the_goal():
     assert np.mean(last > 0.5) >= 0.8  # the goal pays +1; other endings are negative
     assert np.mean(res.returns[:, :20] > 0.5) < 0.5
     rows = summarise(res)
-    assert rows[0]["last 100"]["mean"] > rows[0]["episodes 1-100"]["mean"]
+    assert rows[0]["episodes 101-200"]["mean"] > rows[0]["episodes 1-100"]["mean"]
     assert "DCOB" in format_summary(rows)
 
 

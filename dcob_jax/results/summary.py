@@ -69,18 +69,41 @@ def learning_curves(result: RunResult) -> list[Curve]:
     return out
 
 
-def summarise(result: RunResult, windows=None) -> list[dict]:
+class Summary(list):
+    """The rows of :func:`summarise` (one dict per action set); ``str()`` is the Markdown table of
+    :func:`format_summary`, so ``print(summarise(res))`` reads as a table."""
+
+    def __str__(self) -> str:
+        return format_summary(self)
+
+
+def default_windows(episodes: int) -> list[tuple[str, int, int]]:
+    """The windows of a run of ``episodes`` episodes, each labelled by the episodes it covers:
+    the first 100 and the first 500 where the run is longer, and the last 100 (the whole run when
+    it has at most 100). Windows the run does not have are left out, never clipped and mislabelled.
+    """
+    spans = [(1, n) for n in (100, 500) if n < episodes]
+    spans.append((max(1, episodes - 99), episodes))
+    out = []
+    for lo, hi in spans:
+        if (lo, hi) not in [(a, b) for _, a, b in out]:
+            out.append((f"episodes {lo}-{hi}", lo, hi))
+    return out
+
+
+def summarise(result: RunResult, windows=None) -> Summary:
     """Per action set: mean return over episode windows (1-based, inclusive) with 95 % CIs.
 
-    Default windows: episodes 1–100, 1–500 and the last 100 (clipped to the run's length). The
-    per-seed window mean is the unit of the CI. Also the fraction of final episodes ending in a
-    terminal event, and the seeds that diverged (excluded).
+    Default windows (:func:`default_windows`): the first 100 and 500 episodes where the run is
+    longer, and the last 100, labelled by their range (``"episodes 901-1000"``). ``windows``: a
+    list of ``(label, first, last)``. The per-seed window mean is the unit of the CI; with one seed
+    there is no interval (``ci95`` is ``None``, the table says "n = 1"). Also the seeds that
+    diverged (excluded). ``str()`` of the result is the Markdown table.
     """
     e = result.returns.shape[1]
     if windows is None:
-        windows = [("episodes 1-100", 1, min(100, e)), ("episodes 1-500", 1, min(500, e)),
-                   ("last 100", max(1, e - 99), e)]
-    rows = []
+        windows = default_windows(e)
+    rows = Summary()
     for name, sel in _groups(result):
         div = np.asarray(result.diverged)[sel]
         ok = sel[~div]
@@ -88,19 +111,25 @@ def summarise(result: RunResult, windows=None) -> list[dict]:
                    diverged_seeds=np.asarray(result.labels["seed"])[sel[div]].tolist())
         for label, lo, hi in windows:
             per_seed = np.nanmean(np.asarray(result.returns)[ok, lo - 1:hi], axis=1) if ok.size else np.array([])
-            if per_seed.size:
-                m = float(np.mean(per_seed))
-                hw = float(t975(per_seed.size - 1) * np.std(per_seed, ddof=1) / math.sqrt(per_seed.size)) \
-                    if per_seed.size > 1 else float("nan")
-            else:
-                m, hw = float("nan"), float("nan")
-            row[label] = dict(mean=m, ci95=hw, episodes=[lo, hi])
+            m = float(np.mean(per_seed)) if per_seed.size else None
+            hw = (float(t975(per_seed.size - 1) * np.std(per_seed, ddof=1) / math.sqrt(per_seed.size))
+                  if per_seed.size > 1 else None)
+            row[label] = dict(mean=m, ci95=hw, n=int(per_seed.size), episodes=[lo, hi])
         rows.append(row)
     return rows
 
 
+def _cell(w: dict) -> str:
+    if w["mean"] is None or not math.isfinite(w["mean"]):
+        return "—"
+    if w["ci95"] is None or not math.isfinite(w["ci95"]):
+        return f"{w['mean']:+.3f} (n = {w.get('n', 1)})"
+    return f"{w['mean']:+.3f} ± {w['ci95']:.3f}"
+
+
 def format_summary(rows: list[dict]) -> str:
-    """A Markdown table of :func:`summarise` rows."""
+    """A Markdown table of :func:`summarise` rows: mean over seeds ± 95 % CI half-width per
+    window ("n = 1" where one seed gives no interval)."""
     if not rows:
         return ""
     labels = [k for k in rows[0] if isinstance(rows[0][k], dict)]
@@ -108,7 +137,7 @@ def format_summary(rows: list[dict]) -> str:
     sep = "|" + "---|" * (len(labels) + 3)
     lines = [head, sep]
     for r in rows:
-        cells = [f"{r[k]['mean']:+.3f} ± {r[k]['ci95']:.3f}" for k in labels]
+        cells = [_cell(r[k]) for k in labels]
         lines.append(f"| {r['action_set']} | {r['seeds']} | " + " | ".join(cells)
                      + f" | {len(r['diverged_seeds'])} |")
     return "\n".join(lines)
