@@ -4,16 +4,159 @@
 comparisons of Figs. 6 and 8: every action set × seed in one batched, compiled program, with
 progress, results written as it goes (npz + JSON), resume, and a plot and summary at the end.
 ``dcob-ngnet-em`` generates the humanoid's basis functions (:mod:`dcob_jax.bf_pipeline`).
+
+The parsers import nothing heavy (``--help`` starts in a fraction of a second; JAX is imported
+after parsing). Every check of the user's input runs before anything is compiled or simulated,
+and every error is one line, ``dcob-<cmd>: error: <flag>: …``, with exit status 2. Ctrl-C ends a
+run with one line saying how to resume it, exit status 130.
 """
 
 from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
+import io
 import json
 import os
+import shutil
 import sys
+import tempfile
 import time
+import zipfile
+
+
+class UsageError(Exception):
+    """Bad input found after parsing; printed as one ``error:`` line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with errors as one line, ``<prog>: error: <message>`` (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """One line per option with its default (defaults of None or False are left unsaid: the help
+    text says what leaving the option out means)."""
+
+    def __init__(self, prog):
+        super().__init__(prog, max_help_position=30, width=max(110, shutil.get_terminal_size().columns))
+
+    def _get_help_string(self, action):
+        if action.default in (None, False):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def _int_at_least(lo: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"got {text!r}; expected an integer >= {lo}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= {lo}")
+        return value
+
+    return parse
+
+
+def _file_stem(text: str) -> str:
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:
+        raise argparse.ArgumentTypeError(
+            f"got {text!r}; expected a file name stem without a folder (put the folder in --out)")
+    return text
+
+
+def _devices(text: str) -> str:
+    if text != "all":
+        raise argparse.ArgumentTypeError(
+            f"got {text!r}; expected 'all' (shard the worlds over every local device); "
+            f"leave it out for one device")
+    return text
+
+
+# library parameter names -> the flag a user typed
+_FLAGS = {"seeds": "--seeds", "episodes": "--episodes", "preset": "--preset", "task": "--task",
+          "action_sets": "--action-sets", "bf": "--bf", "bf_file": "--bf", "devices": "--devices",
+          "slots_per_chunk": "--slots-per-chunk", "smooth": "--smooth"}
+
+
+def _flag_message(msg: str, overrides: dict) -> str:
+    """A library ValueError's message (``name: got …``) with the name the user typed."""
+    msg = " ".join(str(msg).split()).replace("pass resume=False", "pass --no-resume")
+    head, sep, rest = msg.partition(":")
+    if sep and head in _FLAGS:
+        return _FLAGS[head] + ":" + rest
+    if sep and head in overrides:
+        return f"--set {head}:" + rest
+    return msg
+
+
+def _parse_overrides(items) -> dict:
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise UsageError(f"--set: got {item!r}; expected NAME=VALUE, e.g. --set gamma=0.95")
+        k, v = item.split("=", 1)
+        try:
+            out[k.strip()] = ast.literal_eval(v)
+        except (ValueError, SyntaxError):
+            out[k.strip()] = v
+    return out
+
+
+def check_out_dir(path: str, flag: str = "--out") -> None:
+    """``path`` is a folder this process can write in (made if missing), or a UsageError that
+    says why not: a file, under a file, or not writable."""
+    full = os.path.abspath(path)
+    probe = full
+    while not os.path.exists(probe):  # the nearest existing ancestor
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe):
+        if probe == full:
+            raise UsageError(f"{flag}: {path!r} is a file; expected a folder")
+        raise UsageError(f"{flag}: {path!r} cannot be a folder: {probe!r} is a file")
+    try:
+        os.makedirs(full, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=full, prefix=".write-test-"):
+            pass
+    except OSError as e:
+        raise UsageError(f"{flag}: cannot write in {path!r} ({e.strerror or e})") from None
+
+
+@contextlib.contextmanager
+def quiet_warp():
+    """Swallow the "Failed to import warp" / "Failed to import mujoco_warp" lines that
+    ``mujoco.mjx`` prints on stdout at import when the optional Warp backend is absent (this
+    package uses MJX's JAX backend); anything else printed passes through."""
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            yield
+    finally:
+        for line in buf.getvalue().splitlines(keepends=True):
+            if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+                sys.stdout.write(line)
+
+
+def import_mjx() -> None:
+    """Import MuJoCo and MJX quietly, or a UsageError naming the extra to install."""
+    try:
+        with quiet_warp():
+            import mujoco  # noqa: F401
+            from mujoco import mjx  # noqa: F401
+    except ImportError as e:
+        raise UsageError(
+            f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "
+            f"mjx extra: pip install 'dcob_jax[mjx]' (in a checkout: pip install -e '.[mjx]')"
+        ) from None
 
 
 def _cpu_numerics() -> None:
@@ -35,80 +178,114 @@ def _enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
-def _parse_overrides(items) -> dict:
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ValueError(f"--set: got {item!r}; expected NAME=VALUE, e.g. --set gamma=0.95")
-        k, v = item.split("=", 1)
-        try:
-            out[k.strip()] = ast.literal_eval(v)
-        except (ValueError, SyntaxError):
-            out[k.strip()] = v
-    return out
+def _main(prog: str, parser: argparse.ArgumentParser, body, argv) -> int:
+    """Parse, run ``body(args)``, and turn bad input and Ctrl-C into one line each."""
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a bad flag (2, its line already printed)
+        return e.code if isinstance(e.code, int) else 2
+    try:
+        return body(args)
+    except UsageError as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        out = getattr(args, "out", None) or os.path.join("runs", getattr(args, "task", ""))
+        print(f"\n{prog}: interrupted; the chunks completed so far are saved in {out}: run the same "
+              f"command again to resume from there (add --no-resume to start over)", file=sys.stderr)
+        return 130
+
+
+def _run(prog: str, exp, args, out: str, name: str, overrides: dict, **kw):
+    """``runner.run`` with the runner's input and checkpoint errors as one line."""
+    from dcob_jax import runner
+
+    try:
+        return runner.run(exp, out_dir=out, name=name, slots_per_chunk=args.slots_per_chunk,
+                          resume=not args.no_resume, progress=not args.quiet, **kw)
+    except ValueError as e:
+        raise UsageError(_flag_message(e, overrides)) from None
+    except zipfile.BadZipFile as e:
+        ckpt = os.path.join(out, name + ".ckpt.npz")
+        raise UsageError(f"checkpoint {ckpt} is unreadable ({e}); --no-resume starts over") from None
+
+
+def _write_summary(out: str, name: str, heading: str, rows, res, wall: float) -> str:
+    from dcob_jax.results import format_summary
+
+    table = format_summary(rows)
+    with open(os.path.join(out, name + "_summary.md"), "w") as f:
+        f.write(f"# {heading}\n\nMean return per episode over each window, mean over seeds ± 95 % "
+                f"confidence half-width (\"n = 1\": one seed, no interval).\n\n{table}\n")
+    with open(os.path.join(out, name + "_summary.json"), "w") as f:
+        json.dump(dict(rows=list(rows), wall_s=wall, compile_s=res.info["compile_s"],
+                       run_s=res.info["run_s"]), f, indent=1)
+    return table
+
+
+# ----- dcob-nav ------------------------------------------------------------------------------
 
 
 def _nav_parser() -> argparse.ArgumentParser:
-    from dcob_jax.experiments import FIG4_ACTION_SETS
-
-    p = argparse.ArgumentParser(
-        prog="dcob-nav", description="The navigation comparison of Fig. 4 (DCOB vs radial action "
-        "sets), batched over action sets and seeds in one compiled program.")
-    p.add_argument("--seeds", type=int, default=25, help="runs per action set (default 25)")
-    p.add_argument("--episodes", type=int, default=1000, help="episodes per run (default 1000)")
-    p.add_argument("--preset", default="paper", help="'paper' (default) or 'skyai'")
-    p.add_argument("--action-sets", default=",".join(FIG4_ACTION_SETS),
-                   help="comma-separated, e.g. DCOB,R4,R16 (default: all of Fig. 4)")
-    p.add_argument("--bf", default="grid:0",
-                   help="basis functions: 'grid:<seed>' (jittered 8x8 grid) or a .dat file")
+    p = _Parser(prog="dcob-nav", formatter_class=_Formatter, description="The navigation "
+                "comparison of Fig. 4 (DCOB vs radial action sets), batched over action sets and "
+                "seeds in one compiled program.")
+    p.add_argument("--seeds", type=_int_at_least(1), default=25, metavar="N", help="runs per action set")
+    p.add_argument("--episodes", type=_int_at_least(1), default=1000, metavar="N", help="episodes per run")
+    p.add_argument("--preset", default="paper", help="'paper' or 'skyai'")
+    p.add_argument("--action-sets", default=None, metavar="A,B,…",
+                   help="comma-separated, e.g. DCOB,R4,R16 (default: all of Fig. 4, DCOB,R3,…,R64)")
+    p.add_argument("--bf", default="grid:0", metavar="SRC",
+                   help="'grid:<seed>' (a jittered 8x8 grid) or an NGnet .dat file")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
-                   help="override one flag of the preset, e.g. --set gamma=0.95 (repeatable)")
-    p.add_argument("--out", default="runs/nav", help="output folder (default runs/nav)")
-    p.add_argument("--name", default="nav", help="file name stem in the output folder")
-    p.add_argument("--slots-per-chunk", type=int, default=2000,
-                   help="decision slots per compiled chunk (results are saved after each)")
+                   help="override one setting of the preset, e.g. gamma=0.95 (repeatable)")
+    p.add_argument("--out", default="runs/nav", metavar="DIR", help="output folder")
+    p.add_argument("--name", type=_file_stem, default="nav", help="file name stem in the output folder")
+    p.add_argument("--slots-per-chunk", type=_int_at_least(1), default=2000, metavar="N",
+                   help="decision slots per compiled chunk; results are saved after each")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
-    p.add_argument("--smooth", type=int, default=10, help="moving average (episodes) in the plot")
+    p.add_argument("--smooth", type=_int_at_least(1), default=10, metavar="N",
+                   help="moving average (episodes) in the plot; 1: none")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
-def nav_main(argv=None) -> int:
-    args = _nav_parser().parse_args(argv)
+def nav_return_bounds(cfg) -> tuple[float, float]:
+    """The possible returns of one navigation episode: at most +1 (the goal, no step cost), at
+    least −0.5 (leaving the plane) minus the step cost of the longest command over the whole time
+    limit (eqs. 17–20)."""
+    from dcob_jax import navigation as nav
+
+    worst_cost = nav.STEP_COST * nav.U_MAX ** 2 * nav.NAV_DT * cfg.time_limit_steps
+    return -nav.OUT_PENALTY - worst_cost, nav.GOAL_REWARD
+
+
+def _nav(args) -> int:
+    overrides = _parse_overrides(args.set)
     _cpu_numerics()
+    from dcob_jax.experiments import nav_experiment
+    from dcob_jax.presets import nav_config
+
     try:
-        # everything is validated before anything is compiled
-        from dcob_jax.presets import nav_config
-
-        cfg = nav_config(args.preset, **_parse_overrides(args.set))
-        from dcob_jax.experiments import nav_experiment
-
-        exp = nav_experiment(cfg, action_sets=args.action_sets.split(","), seeds=args.seeds,
-                             episodes=args.episodes, bf=args.bf)
+        cfg = nav_config(args.preset, **overrides)
+        kw = {} if args.action_sets is None else dict(action_sets=args.action_sets.split(","))
+        exp = nav_experiment(cfg, seeds=args.seeds, episodes=args.episodes, bf=args.bf, **kw)
     except ValueError as e:
-        print(f"dcob-nav: error: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(_flag_message(e, overrides)) from None
+    check_out_dir(args.out)
     _enable_compilation_cache()
-    from dcob_jax import runner
     from dcob_jax.plots import plot_learning_curves
-    from dcob_jax.results import format_summary, summarise
+    from dcob_jax.results import summarise
 
     t0 = time.perf_counter()
-    res = runner.run(exp, out_dir=args.out, name=args.name, slots_per_chunk=args.slots_per_chunk,
-                     resume=not args.no_resume, progress=not args.quiet)
+    res = _run("dcob-nav", exp, args, args.out, args.name, overrides)
     wall = time.perf_counter() - t0
     rows = summarise(res)
-    table = format_summary(rows)
     png = plot_learning_curves(
         res, os.path.join(args.out, args.name + ".png"), smooth=args.smooth,
-        title=f"navigation, {args.preset} preset, mean of {args.seeds} runs")
-    with open(os.path.join(args.out, args.name + "_summary.md"), "w") as f:
-        f.write(f"# Navigation comparison ({args.preset} preset, {args.seeds} seeds, "
-                f"{args.episodes} episodes)\n\nMean return per episode over each window, mean over "
-                f"seeds ± 95 % confidence half-width.\n\n{table}\n")
-    with open(os.path.join(args.out, args.name + "_summary.json"), "w") as f:
-        json.dump(dict(rows=rows, wall_s=wall, compile_s=res.info["compile_s"],
-                       run_s=res.info["run_s"]), f, indent=1)
+        bounds=nav_return_bounds(cfg), title=f"navigation, {args.preset} preset, mean of {args.seeds} runs")
+    table = _write_summary(args.out, args.name, f"Navigation comparison ({args.preset} preset, "
+                           f"{args.seeds} seeds, {args.episodes} episodes)", rows, res, wall)
     print(table)
     print(f"\ncompile {res.info['compile_s']:.1f} s, run {res.info['run_s']:.1f} s, "
           f"wall {wall:.1f} s on {res.info['environment']['device_kind']}")
@@ -116,70 +293,85 @@ def nav_main(argv=None) -> int:
     return 0
 
 
+def nav_main(argv=None) -> int:
+    return _main("dcob-nav", _nav_parser(), _nav, argv)
+
+
+# ----- dcob-humanoid -------------------------------------------------------------------------
+
+
 def _humanoid_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="dcob-humanoid", description="The humanoid comparisons of Figs. 6 (crawl) and 8 "
-        "(jump): DCOB vs GRID3 and GRID5, batched over action sets and seeds on MuJoCo MJX.")
-    p.add_argument("--task", default="crawl", help="'crawl' (default) or 'jump'")
-    p.add_argument("--seeds", type=int, default=10, help="runs per action set (default 10)")
-    p.add_argument("--episodes", type=int, default=None,
+    p = _Parser(prog="dcob-humanoid", formatter_class=_Formatter, description="The humanoid "
+                "comparisons of Figs. 6 (crawl) and 8 (jump): DCOB vs GRID3 and GRID5, batched "
+                "over action sets and seeds on MuJoCo MJX (needs the mjx extra).")
+    p.add_argument("--task", default="crawl", help="'crawl' or 'jump'")
+    p.add_argument("--seeds", type=_int_at_least(1), default=10, metavar="N", help="runs per action set")
+    p.add_argument("--episodes", type=_int_at_least(1), default=None, metavar="N",
                    help="episodes per run (default: crawl 2000, jump 5000)")
-    p.add_argument("--preset", default="paper", help="'paper' (default) or 'skyai'")
-    p.add_argument("--action-sets", default="DCOB,GRID3,GRID5")
-    p.add_argument("--bf", default=None, help="a 21-D .dat BF file (default: the shipped set)")
-    p.add_argument("--set", action="append", metavar="NAME=VALUE", help="override one flag")
-    p.add_argument("--out", default=None, help="output folder (default runs/<task>)")
-    p.add_argument("--slots-per-chunk", type=int, default=2000,
-                   help="control ticks per compiled chunk (results are saved after each)")
-    p.add_argument("--devices", default=None, help="'all' to shard the worlds over every device")
-    p.add_argument("--no-resume", action="store_true")
-    p.add_argument("--smooth", type=int, default=20)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--preset", default="paper", help="'paper' or 'skyai'")
+    p.add_argument("--action-sets", default=None, metavar="A,B,…",
+                   help="comma-separated (default: DCOB,GRID3,GRID5)")
+    p.add_argument("--bf", default=None, metavar="FILE",
+                   help="a 21-D NGnet .dat file (default: the shipped set of the preset)")
+    p.add_argument("--set", action="append", metavar="NAME=VALUE",
+                   help="override one setting of the preset, e.g. gamma=0.95 (repeatable)")
+    p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<task>)")
+    p.add_argument("--slots-per-chunk", type=_int_at_least(1), default=2000, metavar="N",
+                   help="control ticks per compiled chunk; results are saved after each")
+    p.add_argument("--devices", type=_devices, default=None, metavar="all",
+                   help="'all': shard the worlds over every local device (default: one device)")
+    p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
+    p.add_argument("--smooth", type=_int_at_least(1), default=20, metavar="N",
+                   help="moving average (episodes) in the plot; 1: none")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
 
 
-def humanoid_main(argv=None) -> int:
-    args = _humanoid_parser().parse_args(argv)
+def _humanoid(args) -> int:
+    overrides = _parse_overrides(args.set)
     _cpu_numerics()
+    import_mjx()  # a missing extra is one line, before anything else
+    from dcob_jax.experiments import (HUMANOID_ACTION_SETS, default_humanoid_bf, humanoid_action_sets,
+                                      load_basis)
+    from dcob_jax.presets import humanoid_config
+
+    names = HUMANOID_ACTION_SETS if args.action_sets is None else args.action_sets.split(",")
     try:
-        from dcob_jax.presets import humanoid_config
-
-        cfg = humanoid_config(args.task, args.preset, **_parse_overrides(args.set))
-        from dcob_jax.experiments import humanoid_action_sets
-
-        humanoid_action_sets(args.action_sets.split(","), cfg)  # validate before any compile
-        if args.seeds < 1:
-            raise ValueError(f"seeds: got {args.seeds}; expected a positive number of seeds")
-        if args.episodes is not None and args.episodes < 1:
-            raise ValueError(f"episodes: got {args.episodes}; expected a positive integer")
+        cfg = humanoid_config(args.task, args.preset, **overrides)
+        humanoid_action_sets(names, cfg)
+        load_basis(default_humanoid_bf(cfg.preset) if args.bf is None else args.bf, dim=21)
     except ValueError as e:
-        print(f"dcob-humanoid: error: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(_flag_message(e, overrides)) from None
+    out = args.out or os.path.join("runs", args.task)
+    check_out_dir(out)
     _enable_compilation_cache()
-    from dcob_jax import runner
     from dcob_jax.experiments import humanoid_experiment
     from dcob_jax.plots import plot_learning_curves
-    from dcob_jax.results import format_summary, summarise
+    from dcob_jax.results import summarise
 
     try:
-        exp = humanoid_experiment(cfg, action_sets=args.action_sets.split(","), seeds=args.seeds,
-                                  episodes=args.episodes, bf=args.bf)
+        with quiet_warp():
+            exp = humanoid_experiment(cfg, action_sets=names, seeds=args.seeds,
+                                      episodes=args.episodes, bf=args.bf)
     except ValueError as e:
-        print(f"dcob-humanoid: error: {e}", file=sys.stderr)
-        return 2
-    out = args.out or os.path.join("runs", args.task)
-    res = runner.run(exp, out_dir=out, name=args.task, slots_per_chunk=args.slots_per_chunk,
-                     resume=not args.no_resume, progress=not args.quiet, devices=args.devices)
+        raise UsageError(_flag_message(e, overrides)) from None
+    t0 = time.perf_counter()
+    res = _run("dcob-humanoid", exp, args, out, args.task, overrides, devices=args.devices)
+    wall = time.perf_counter() - t0
     rows = summarise(res)
-    table = format_summary(rows)
-    plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
-                         title=f"{args.task}, {args.preset} preset, mean of {args.seeds} runs")
-    with open(os.path.join(out, args.task + "_summary.md"), "w") as f:
-        f.write(f"# {args.task} ({args.preset} preset, {args.seeds} seeds)\n\n{table}\n")
+    png = plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
+                               title=f"{args.task}, {args.preset} preset, mean of {args.seeds} runs")
+    table = _write_summary(out, args.task, f"Humanoid {args.task} ({args.preset} preset, "
+                           f"{args.seeds} seeds, {res.returns.shape[1]} episodes)", rows, res, wall)
     print(table)
-    print(f"\ncompile {res.info['compile_s']:.1f} s, run {res.info['run_s']:.1f} s on "
-          f"{res.info['environment']['device_kind']}")
+    print(f"\ncompile {res.info['compile_s']:.1f} s, run {res.info['run_s']:.1f} s, "
+          f"wall {wall:.1f} s on {res.info['environment']['device_kind']}")
+    print(f"results: {os.path.join(out, args.task + '.npz')}\nplot: {png}")
     return 0
+
+
+def humanoid_main(argv=None) -> int:
+    return _main("dcob-humanoid", _humanoid_parser(), _humanoid, argv)
 
 
 def ngnet_em_main(argv=None) -> int:
