@@ -151,7 +151,7 @@ def import_mjx() -> None:
     try:
         with quiet_warp():
             import mujoco  # noqa: F401
-            from mujoco import mjx  # noqa: F401
+            import mujoco.mjx  # noqa: F401
     except ImportError as e:
         raise UsageError(
             f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "

@@ -1,18 +1,41 @@
-"""The command-line entry points: a tiny navigation comparison end to end, and early errors."""
+"""The command-line entry points: a tiny navigation comparison end to end; every bad input is one
+`dcob-<cmd>: error:` line naming the user's flag (exit 2) before anything compiles; Ctrl-C, a
+missing mjx extra, --help (fast, no JAX), MJX's warp noise."""
 
 import json
+import os
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
+import pytest
 
+from dcob_jax import cli
 from dcob_jax.cli import humanoid_main, nav_main
 from dcob_jax.results import load_result
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _python(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True,
+                          text=True, env=env, timeout=timeout, cwd=ROOT)
+
+
+def _one_error_line(err: str, prog: str) -> str:
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"{prog}: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
 
 
 def test_nav_command_end_to_end(tmp_path, capsys):
     out = tmp_path / "nav"
-    rc = nav_main(["--seeds", "2", "--episodes", "4", "--action-sets", "DCOB,R4", "--out", str(out),
-                   "--quiet", "--set", "gamma=0.95"])
-    assert rc == 0
+    argv = ["--seeds", "2", "--episodes", "4", "--action-sets", "DCOB,R4", "--out", str(out),
+            "--quiet", "--set", "gamma=0.95"]
+    assert nav_main(argv) == 0
     for f in ("nav.npz", "nav.json", "nav.png", "nav_summary.md", "nav_summary.json", "nav.ckpt.npz"):
         assert (out / f).exists(), f
     res = load_result(str(out / "nav.npz"))
@@ -20,22 +43,255 @@ def test_nav_command_end_to_end(tmp_path, capsys):
     meta = json.loads((out / "nav.json").read_text())
     assert meta["metadata"]["config"]["learner"]["gamma"] == 0.95
     assert "| DCOB | 2 |" in capsys.readouterr().out
+    summary = json.loads((out / "nav_summary.json").read_text())
+    assert list(summary["rows"][0])[3:] == ["episodes 1-4"]  # the one window a 4-episode run has
     # a second call resumes the finished run instead of recomputing it
-    assert nav_main(["--seeds", "2", "--episodes", "4", "--action-sets", "DCOB,R4", "--out", str(out),
-                     "--quiet", "--set", "gamma=0.95"]) == 0
+    assert nav_main(argv) == 0
     assert json.loads((out / "nav.json").read_text())["resumed_from_chunk"] >= 1
 
 
-def test_commands_reject_bad_input_before_compiling(capsys):
-    assert nav_main(["--preset", "fast"]) == 2
-    assert "preset: got 'fast'" in capsys.readouterr().err
-    assert nav_main(["--action-sets", "DCOB,Q3"]) == 2
-    assert "action_sets: unknown action set 'Q3'" in capsys.readouterr().err
-    assert nav_main(["--set", "gamma=1.0"]) == 2
-    assert "gamma: got 1.0" in capsys.readouterr().err
-    assert nav_main(["--set", "gamma"]) == 2
-    assert "--set: got 'gamma'" in capsys.readouterr().err
-    assert humanoid_main(["--task", "walk"]) == 2
-    assert "task: got 'walk'" in capsys.readouterr().err
-    assert humanoid_main(["--seeds", "0"]) == 2
-    assert "seeds: got 0" in capsys.readouterr().err
+def test_nav_return_bounds_hold_the_returns():
+    from dcob_jax.presets import nav_config
+
+    lo, hi = cli.nav_return_bounds(nav_config("paper"))
+    assert hi == 1.0 and -0.5 - 0.3 < lo < -0.5  # 25 · 0.03² · 0.01 per step over 12 s: 0.27
+    lo_s, _ = cli.nav_return_bounds(nav_config("skyai"))  # 100 s time limit
+    assert lo_s < lo
+
+
+@pytest.fixture
+def a_file(tmp_path):
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    return f
+
+
+NAV_BAD = [
+    (["--seeds", "0"], "--seeds: got 0"),
+    (["--seeds", "many"], "--seeds: got 'many'"),
+    (["--episodes", "-3"], "--episodes: got -3"),
+    (["--slots-per-chunk", "0"], "--slots-per-chunk: got 0"),
+    (["--smooth", "-1"], "--smooth: got -1"),
+    (["--name", "a/b"], "--name: got 'a/b'"),
+    (["--name", ""], "--name: got ''"),
+    (["--preset", "fast"], "--preset: got 'fast'"),
+    (["--action-sets", "DCOB,Q3"], "--action-sets: unknown action set 'Q3'"),
+    (["--set", "gamma=1.0"], "--set gamma: got 1.0"),
+    (["--set", "gamma"], "--set: got 'gamma'"),
+    (["--set", "no_such_flag=1"], "--set no_such_flag:"),
+    (["--bf", "grid:x"], "--bf: got 'grid:x'"),
+    (["--bf", "{tmp}"], "--bf: '{tmp}' is a folder"),
+    (["--bf", sys.executable], "is not an NGnet .dat file (not ASCII text)"),
+    (["--bf", "{file}"], "--bf: not a usable NGnet .dat file: {file}"),
+    (["--out", "{file}"], "--out: '{file}' is a file"),
+    (["--out", "{file}/sub"], "--out: '{file}/sub' cannot be a folder: '{file}' is a file"),
+]
+
+
+@pytest.mark.parametrize("argv, expected", NAV_BAD, ids=[" ".join(a) for a, _ in NAV_BAD])
+def test_nav_bad_input_is_one_line_naming_the_flag(argv, expected, tmp_path, a_file, capsys, monkeypatch):
+    import dcob_jax.runner
+
+    monkeypatch.setattr(dcob_jax.runner, "run", lambda *a, **k: pytest.fail("reached the run"))
+    subs = dict(tmp=str(tmp_path), file=str(a_file))
+    argv = [a.format(**subs) for a in argv]
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "out")]
+    assert nav_main(argv + ["--seeds", "1"] * ("--seeds" not in argv)) == 2
+    assert expected.format(**subs) in _one_error_line(capsys.readouterr().err, "dcob-nav")
+
+
+def test_nav_read_only_out_is_found_before_the_run(tmp_path, capsys, monkeypatch):
+    import dcob_jax.runner
+
+    monkeypatch.setattr(dcob_jax.runner, "run", lambda *a, **k: pytest.fail("reached the run"))
+    if os.geteuid() != 0:
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        out = str(ro / "runs")
+    elif os.path.isdir("/sys"):
+        out = "/sys/dcob_jax_test_out"  # as root, chmod does not stop writes; /sys refuses them
+    else:
+        pytest.skip("no read-only folder available")
+    assert nav_main(["--seeds", "1", "--out", out]) == 2
+    assert "--out: cannot write in" in _one_error_line(capsys.readouterr().err, "dcob-nav")
+
+
+def test_ctrl_c_says_how_to_resume(tmp_path, capsys, monkeypatch):
+    import dcob_jax.runner
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(dcob_jax.runner, "run", interrupted)
+    out = str(tmp_path / "nav")
+    assert nav_main(["--seeds", "1", "--episodes", "2", "--action-sets", "DCOB", "--out", out]) == 130
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err
+    assert lines[0].startswith("dcob-nav: interrupted") and out in lines[0]
+    assert "run the same command again" in lines[0] and "--no-resume" in lines[0]
+
+
+def test_runner_errors_name_the_flag(tmp_path, capsys, monkeypatch):
+    import zipfile
+
+    import dcob_jax.runner
+
+    def other_run(*a, **k):
+        raise ValueError("resume: x.ckpt.npz belongs to another run (settings differ); remove it "
+                         "or pass resume=False")
+
+    monkeypatch.setattr(dcob_jax.runner, "run", other_run)
+    argv = ["--seeds", "1", "--episodes", "2", "--action-sets", "DCOB", "--out", str(tmp_path)]
+    assert nav_main(argv) == 2
+    line = _one_error_line(capsys.readouterr().err, "dcob-nav")
+    assert "--no-resume" in line and "resume=False" not in line
+
+    def truncated(*a, **k):
+        raise zipfile.BadZipFile("File is not a zip file")
+
+    monkeypatch.setattr(dcob_jax.runner, "run", truncated)
+    assert nav_main(argv) == 2
+    line = _one_error_line(capsys.readouterr().err, "dcob-nav")
+    assert os.path.join(str(tmp_path), "nav.ckpt.npz") in line and "--no-resume starts over" in line
+
+
+HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
+    (["--task", "walk"], "--task: got 'walk'"),
+    (["--seeds", "0"], "--seeds: got 0"),
+    (["--episodes", "0"], "--episodes: got 0"),
+    (["--slots-per-chunk", "0"], "--slots-per-chunk: got 0"),
+    (["--smooth", "-1"], "--smooth: got -1"),
+    (["--devices", "foo"], "--devices: got 'foo'"),
+]
+
+
+@pytest.mark.parametrize("argv, expected", HUMANOID_BAD_ARGS, ids=[" ".join(a) for a, _ in HUMANOID_BAD_ARGS])
+def test_humanoid_bad_flags_are_one_line(argv, expected, capsys, monkeypatch):
+    if argv[0] == "--task":
+        pytest.importorskip("mujoco")
+    import dcob_jax.experiments
+    import dcob_jax.runner
+
+    for mod, fn in ((dcob_jax.experiments, "humanoid_experiment"), (dcob_jax.runner, "run")):
+        monkeypatch.setattr(mod, fn, lambda *a, **k: pytest.fail("reached the build or the run"))
+    assert humanoid_main(argv) == 2
+    assert expected in _one_error_line(capsys.readouterr().err, "dcob-humanoid")
+
+
+HUMANOID_BAD_INPUT = [
+    (["--action-sets", "DCOB,R3"], "--action-sets: unknown action set 'R3'"),
+    (["--set", "gamma=2"], "--set gamma: got 2"),
+    (["--bf", "{tmp}"], "--bf: '{tmp}' is a folder; expected an NGnet .dat file"),
+    (["--bf", "{file}"], "--bf: not a usable NGnet .dat file: {file}"),
+    (["--bf", "/no/such.dat"], "--bf: '/no/such.dat' is neither"),
+    (["--out", "{file}"], "--out: '{file}' is a file"),
+    (["--out", "{file}/sub"], "cannot be a folder"),
+]
+
+
+@pytest.mark.mjx
+@pytest.mark.parametrize("argv, expected", HUMANOID_BAD_INPUT, ids=[" ".join(a) for a, _ in HUMANOID_BAD_INPUT])
+def test_humanoid_bad_input_is_found_before_building_the_task(argv, expected, tmp_path, a_file,
+                                                              capsys, monkeypatch):
+    pytest.importorskip("mujoco")
+    import dcob_jax.experiments
+
+    monkeypatch.setattr(dcob_jax.experiments, "humanoid_experiment",
+                        lambda *a, **k: pytest.fail("reached the build"))
+    subs = dict(tmp=str(tmp_path), file=str(a_file))
+    argv = [a.format(**subs) for a in argv]
+    if "--out" not in argv:
+        argv += ["--out", str(tmp_path / "out")]
+    assert humanoid_main(argv + ["--seeds", "1"]) == 2
+    assert expected.format(**subs) in _one_error_line(capsys.readouterr().err, "dcob-humanoid")
+
+
+@pytest.mark.mjx
+def test_humanoid_writes_summary_json_and_plot(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("mujoco")
+    import dcob_jax.experiments
+    import dcob_jax.runner
+    from test_summary import fake_result
+
+    monkeypatch.setattr(dcob_jax.experiments, "humanoid_experiment", lambda *a, **k: "exp")
+    res = fake_result(np.full((3, 5), -4.0), names=("DCOB", "GRID3", "GRID5"))
+    monkeypatch.setattr(dcob_jax.runner, "run", lambda exp, **k: res)
+    out = tmp_path / "jump"
+    assert humanoid_main(["--task", "jump", "--seeds", "1", "--episodes", "5", "--out", str(out)]) == 0
+    summary = json.loads((out / "jump_summary.json").read_text())
+    assert [r["action_set"] for r in summary["rows"]] == ["DCOB", "GRID3", "GRID5"]
+    assert (out / "jump.png").exists() and "(n = 1)" in (out / "jump_summary.md").read_text()
+
+
+BLOCK = """
+import importlib.abc, sys
+
+class Block(importlib.abc.MetaPathFinder):  # as if the module were not installed
+    def find_spec(self, name, path=None, target=None):
+        if name == {name!r} or name.startswith({name!r} + "."):
+            raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
+
+sys.meta_path.insert(0, Block())
+from dcob_jax.cli import humanoid_main
+sys.exit(humanoid_main(["--seeds", "1", "--episodes", "1"]))
+"""
+
+
+@pytest.mark.parametrize("missing", ["mujoco", "mujoco.mjx"])
+def test_missing_mjx_extra_is_one_line_naming_it(missing):
+    p = _python(BLOCK.format(name=missing))
+    assert p.returncode == 2, p.stderr
+    line = _one_error_line(p.stderr, "dcob-humanoid")
+    assert f"No module named '{missing}'" in line and "pip install 'dcob_jax[mjx]'" in line
+
+
+HELP = """
+import sys, time
+t = time.perf_counter()
+from dcob_jax.cli import {main}
+try:
+    {main}(["--help"])
+finally:
+    print("JAX IMPORTED" if "jax" in sys.modules else "no jax", time.perf_counter() - t)
+"""
+
+
+@pytest.mark.parametrize("main, defaults", [
+    ("nav_main", ["(default: 25)", "(default: 1000)", "(default: runs/nav)", "(default: 2000)",
+                  "(default: grid:0)", "(default: 10)"]),
+    ("humanoid_main", ["(default: 10)", "(default: crawl 2000, jump 5000)", "(default: runs/<task>)",
+                       "(default: 20)", "(default: crawl)"]),
+])
+def test_help_is_fast_shows_defaults_one_line_per_option(main, defaults):
+    p = _python(HELP.format(main=main), timeout=60)
+    assert p.returncode == 0, p.stderr
+    text, last = p.stdout.rsplit("\n", 2)[0], p.stdout.strip().splitlines()[-1]
+    assert last.startswith("no jax"), last
+    assert float(last.split()[-1]) < 2.0  # seconds; importing JAX alone takes longer here
+    for d in defaults:
+        assert d in text, d
+    options = text.split("options:", 1)[1].strip("\n").splitlines()
+    assert all(ln.startswith("  -") for ln in options), "an option's help wraps onto a second line"
+
+
+def test_quiet_warp_swallows_only_the_warp_lines(capsys):
+    with cli.quiet_warp():
+        print("Failed to import warp: No module named 'warp'")
+        print("Failed to import mujoco_warp: No module named 'warp'")
+        print("something else")
+    assert capsys.readouterr().out == "something else\n"
+
+
+@pytest.mark.mjx
+def test_mjx_import_prints_no_warp_lines():
+    p = _python("""
+        from dcob_jax.cli import import_mjx
+        import_mjx()
+        import mujoco.mjx
+        print("done")
+    """)
+    assert p.returncode == 0, p.stderr
+    assert "warp" not in p.stdout and p.stdout.strip() == "done"
