@@ -1,20 +1,21 @@
 """The shared benchmark timer: compile apart from run, block_until_ready, median of repeats, and
-one JSON line per measurement with device, versions and batch size."""
+one JSON line per measurement with device, versions and batch size.
+
+Benchmarks are modules of the ``benchmarks`` package, run from the repository root
+(``python -m benchmarks.fig4_time``), so ``dcob_jax`` is found as an installed package or from the
+checkout itself, without a ``sys.path`` edit."""
 
 from __future__ import annotations
 
 import json
 import os
 import statistics
-import sys
 import time
 
 import jax
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-import dcob_jax  # noqa: E402
-from dcob_jax.results.io import environment_info  # noqa: E402
+import dcob_jax
+from dcob_jax.results.io import environment_info
 
 # the CLI's numerics (AVX cap on the CPU), so benchmark and command-line numbers compare
 dcob_jax.cpu_batch_invariance()

@@ -3,7 +3,7 @@ total worlds), for the navigation learner and, with --humanoid BF, the humanoid 
 One JSON line per (task, mode, devices). Needs a machine with several GPUs (or, as a functional
 check only, XLA_FLAGS=--xla_force_host_platform_device_count=N on a CPU).
 
-    python benchmarks/device_scaling.py --per-device 1024 --total 4096
+    python -m benchmarks.device_scaling --per-device 1024 --total 4096
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ import argparse
 import jax
 import numpy as np
 
-from common import compile_aot, emit, time_call
+from benchmarks.common import compile_aot, emit, time_call
 
 from dcob_jax import runner
 from dcob_jax.experiments import humanoid_experiment, nav_experiment

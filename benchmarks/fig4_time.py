@@ -2,7 +2,7 @@
 compile time and run time apart, one JSON line. This is the issue's headline target
 (≤ 2 min on the 2-core CPU, ≤ 20 s on one H100/H200, compile included and reported apart).
 
-    python benchmarks/fig4_time.py --out benchmarks/results/fig4_cpu.jsonl
+    python -m benchmarks.fig4_time --out benchmarks/results/fig4_cpu.jsonl
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from common import emit
+from benchmarks.common import emit
 
 from dcob_jax import runner
 from dcob_jax.experiments import nav_experiment

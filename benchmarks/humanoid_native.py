@@ -6,7 +6,7 @@ Note: the C engine is a valid *speed* baseline for both presets, but under the p
 (implicit damping with saturating actuators) its dynamics differ from MJX-JAX's (humanoid.md §5.2);
 the skyai preset's explicit PD agrees to many digits.
 
-    python benchmarks/humanoid_native.py --out benchmarks/results/humanoid_native_cpu.jsonl
+    python -m benchmarks.humanoid_native --out benchmarks/results/humanoid_native_cpu.jsonl
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from common import emit
+from benchmarks.common import emit
 
 from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import model as hm

@@ -2,9 +2,9 @@
 versus the full training pipeline at the same batch, what each simulation knob buys, and how far
 a coarser physics step drifts. One JSON line per measurement (compile time apart).
 
-    python benchmarks/humanoid_throughput.py scaling --batches 1,32,256,1024,4096,16384
-    python benchmarks/humanoid_throughput.py knobs --batch 1024
-    python benchmarks/humanoid_throughput.py drift
+    python -m benchmarks.humanoid_throughput scaling --batches 1,32,256,1024,4096,16384
+    python -m benchmarks.humanoid_throughput knobs --batch 1024
+    python -m benchmarks.humanoid_throughput drift
 
 * ``scaling``: bare = a ``lax.scan`` over control ticks, each the task's 25 physics substeps of
   ``vmap(mjx.step)`` under fixed random mirrored targets; pipeline = the runner's compiled chunk
@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from common import compile_aot, emit, time_call
+from benchmarks.common import compile_aot, emit, time_call
 
 from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import env as henv

@@ -1,7 +1,7 @@
 """Navigation pipeline throughput versus batch size: env steps/s and decisions/s of the full
 learner (DCOB, paper preset), compile time apart, one JSON line per batch size.
 
-    python benchmarks/nav_throughput.py --batches 1,16,256,4096 --out benchmarks/results/nav_cpu.jsonl
+    python -m benchmarks.nav_throughput --batches 1,16,256,4096 --out benchmarks/results/nav_cpu.jsonl
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import argparse
 import jax
 import numpy as np
 
-from common import compile_aot, emit, time_call
+from benchmarks.common import compile_aot, emit, time_call
 
 from dcob_jax import runner
 from dcob_jax.experiments import nav_experiment

@@ -1,0 +1,99 @@
+#!/usr/bin/env bash
+# The project's GPU jobs, one sub-command each, run from the repository root on a GPU machine:
+#
+#   bash scripts/gpu.sh bf [PRESET]     the humanoid's basis functions: random motion on MJX, EM in
+#                                       float64, BF file and diagnostics under $OUT/bf (default paper;
+#                                       EPISODES=256 SECONDS_PER_EP=8 UNITS=200, as the shipped set)
+#   bash scripts/gpu.sh short-runs BF   short crawl and jump runs (10 seeds x DCOB, GRID3, GRID5,
+#                                       3 episodes) with the BF file BF, side by side
+#   bash scripts/gpu.sh throughput      the throughput studies: Fig. 4 end to end; humanoid bare
+#                                       mjx.step vs the full pipeline vs batch size; simulation knobs;
+#                                       drift of coarser physics steps; navigation pipeline vs batch
+#   bash scripts/gpu.sh owed            what is still owed to a GPU (README, docs/humanoid_throughput.md
+#                                       "Not measured"): the skyai basis set; the pipeline at
+#                                       B = 16384, 256, 1 beside bare B = 1024; the knobs not yet timed
+#
+# Every part is bounded by `timeout` (T_* variables), so an overrun only cuts the later parts.
+# Results go under $OUT (default /tmp/out): JSON lines to append to benchmarks/results/*_<card>.jsonl,
+# BF sets to copy into dcob_jax/data/ (then run scripts/plot_bf_diagnostics.py), run folders as tars.
+#
+# Set-up: installs the MuJoCo/MJX wheels carried in .whl/ (skip with LOCAL_TEST=1; on a machine
+# with the package installed, e.g. pip install -e '.[mjx,cuda]', LOCAL_TEST=1 is all you need).
+set -u
+SELF="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"
+cd "$(dirname "$SELF")/.."
+job=${1:-}
+case "$job" in bf|short-runs|throughput|owed) ;; *) sed -n '2,21p' "$SELF"; exit 2 ;; esac
+OUT=${OUT:-/tmp/out}
+mkdir -p "$OUT"
+[ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+unset MUJOCO_GL  # the image has no EGL libraries: with MUJOCO_GL=egl, importing mujoco fails
+CARD=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1)
+nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm --format=csv,noheader 2>/dev/null
+python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
+T0=$(date +%s)
+s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
+NGNET_EM=(python3 -c 'import sys; from dcob_jax.cli import ngnet_em_main; sys.exit(ngnet_em_main(sys.argv[1:]))')
+quiet() { grep -v "Failed to import" | cut -c1-${WIDTH:-200}; }  # MJX's warp lines; long JSON lines
+BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
+
+case "$job" in
+bf)
+  preset=${2:-paper}
+  mkdir -p "$OUT/bf"
+  s "$preset basis set"
+  timeout ${T_BF:-270} "${NGNET_EM[@]}" --preset "$preset" --seed 0 --episodes ${EPISODES:-256} \
+    --seconds ${SECONDS_PER_EP:-8} --units ${UNITS:-200} --no-plots --out "$OUT/bf" \
+    --save-data "$OUT/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log.txt" 2>&1
+  echo "rc=$?"; grep -v "iteration" "$OUT/bf_log.txt" | tail -12 | cut -c1-200
+  ;;
+short-runs)
+  bf=${2:-$BF}
+  export XLA_PYTHON_CLIENT_MEM_FRACTION=0.45  # two processes share the card
+  for task in crawl jump; do
+    timeout ${T_SHORT:-200} python3 scripts/humanoid_short_runs.py --bf "$bf" --tasks $task \
+      --seeds ${SEEDS:-10} --episodes ${SHORT_EPISODES:-3} --out "$OUT/short/$task" ${SHORT_SET:-} \
+      > "$OUT/short_$task.log" 2>&1 &
+  done
+  wait
+  s "short runs done"
+  for task in crawl jump; do tail -c 1500 "$OUT/short_$task.log" | tr '\r' '\n' | tail -2 | cut -c1-600; done
+  tar czf "$OUT/short.tar.gz" -C "$OUT" short short_crawl.log short_jump.log && rm -rf "$OUT/short" "$OUT"/short_*.log
+  ;;
+throughput)
+  s fig4
+  timeout ${T_FIG4:-90} python3 -m benchmarks.fig4_time --no-compact --slots-per-chunk 40000 \
+    --out "$OUT/fig4_gpu.jsonl" 2>&1 | WIDTH=300 quiet
+  s humanoid scaling
+  timeout ${T_HUM:-300} python3 -m benchmarks.humanoid_throughput scaling \
+    --batches ${HUM_BATCHES:-1,32,256,1024,4096,16384} --pipeline-batches ${PIPE_BATCHES:-32,1024,16384} \
+    --ticks ${TICKS:-20} --bf "$BF" --out "$OUT/humanoid_scaling_gpu.jsonl" 2>&1 | quiet
+  s knobs
+  timeout ${T_KNOBS:-90} python3 -m benchmarks.humanoid_throughput knobs --batch 1024 --ticks ${TICKS:-20} \
+    --variants ${KNOBS:-floor_only,newton_it4_ls4,dt_1ms,floor_only_dt_1ms} \
+    --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | quiet
+  s drift
+  timeout ${T_DRIFT:-70} python3 -m benchmarks.humanoid_throughput drift --episodes 16 --seconds 2 \
+    --out "$OUT/humanoid_drift_gpu.jsonl" 2>&1 | WIDTH=300 quiet
+  s nav scaling
+  timeout ${T_NAV:-50} python3 -m benchmarks.nav_throughput --batches ${NAV_BATCHES:-256,4096} \
+    --action-sets DCOB --slots 500 --out "$OUT/nav_gpu.jsonl" 2>&1 | quiet
+  ;;
+owed)
+  mkdir -p "$OUT/bf"
+  s "skyai basis set"
+  timeout ${T_BF:-260} "${NGNET_EM[@]}" --preset skyai --seed 0 --episodes 256 --seconds 8 --units 200 \
+    --no-plots --out "$OUT/bf" > "$OUT/bf_log.txt" 2>&1
+  echo "rc=$?"; grep -v "iteration" "$OUT/bf_log.txt" | tail -8 | cut -c1-200
+  s "pipeline 16384, 256, 1 (bare 1024 as the baseline)"
+  timeout ${T_PIPE:-170} python3 -m benchmarks.humanoid_throughput scaling --batches 1024,16384,256,1 \
+    --pipeline-batches 16384,256,1 --ticks 4 --repeats 2 --bf "$BF" \
+    --out "$OUT/humanoid_scaling_gpu.jsonl" 2>&1 | WIDTH=160 quiet
+  s knobs
+  timeout ${T_KNOBS:-100} python3 -m benchmarks.humanoid_throughput knobs --batch 1024 --ticks 20 --repeats 2 \
+    --variants dt_0.5ms_newton_it4_ls4,floor_only_dt_1ms,cg --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | WIDTH=160 quiet
+  ;;
+esac
+s done
+ls -la "$OUT"

@@ -1,0 +1,45 @@
+"""Names that explain themselves (issue 10 item 4): the benchmarks import the ordinary way, as the
+``benchmarks`` package run from the repository root, and the GPU jobs are one script whose
+sub-commands say what they do."""
+
+import os
+import pathlib
+import re
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+BENCHMARKS = sorted(p.stem for p in (ROOT / "benchmarks").glob("*.py") if p.stem != "__init__")
+
+
+def test_no_benchmark_edits_sys_path():
+    for name in BENCHMARKS:
+        text = (ROOT / "benchmarks" / f"{name}.py").read_text()
+        assert not re.search(r"sys\.path\.(insert|append)|sys\.path\s*\+?=", text), name
+
+
+@pytest.mark.parametrize("name", [n for n in BENCHMARKS if n != "common"])
+def test_benchmark_runs_as_a_module_of_the_package(name):
+    if name == "humanoid_native":
+        pytest.importorskip("mujoco")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # nothing but the checkout
+    p = subprocess.run([sys.executable, "-m", f"benchmarks.{name}", "--help"], cwd=ROOT, env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "usage:" in p.stdout
+
+
+def test_gpu_jobs_are_one_script_with_named_sub_commands():
+    scripts = sorted(p.name for p in (ROOT / "scripts").glob("gpu*.sh"))
+    assert scripts == ["gpu.sh"], scripts  # not gpu_call1.sh … named after when they ran
+    p = subprocess.run(["bash", str(ROOT / "scripts" / "gpu.sh")], capture_output=True, text=True,
+                       timeout=30)
+    assert p.returncode == 2 and all(f"gpu.sh {job}" in p.stdout
+                                     for job in ("bf", "short-runs", "throughput", "owed"))
+    text = (ROOT / "scripts" / "gpu.sh").read_text()
+    for module in re.findall(r"python3 -m (benchmarks\.\w+)", text):
+        assert (ROOT / (module.replace(".", "/") + ".py")).exists(), module
+    for script in re.findall(r"python3 (scripts/\w+\.py)", text):
+        assert (ROOT / script).exists(), script
