@@ -295,3 +295,30 @@ def test_mjx_import_prints_no_warp_lines():
     """)
     assert p.returncode == 0, p.stderr
     assert "warp" not in p.stdout and p.stdout.strip() == "done"
+
+
+@pytest.mark.slow
+def test_real_sigint_ends_with_one_line_and_the_same_command_resumes(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "nav"
+    code = (f"import sys; from dcob_jax.cli import nav_main; sys.exit(nav_main(['--seeds', '2', "
+            f"'--episodes', '300', '--action-sets', 'DCOB', '--slots-per-chunk', '200', '--quiet', "
+            f"'--out', {str(out)!r}]))")
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    p = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=ROOT, text=True,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    t0 = time.time()
+    while not (out / "nav.ckpt.npz").exists() and p.poll() is None and time.time() - t0 < 300:
+        time.sleep(0.2)
+    assert p.poll() is None, "finished before the first checkpoint could be interrupted"
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "run the same command again" in lines[0], err
+    p2 = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True,
+                        text=True, timeout=600)
+    assert p2.returncode == 0, p2.stderr
+    assert json.loads((out / "nav.json").read_text())["resumed_from_chunk"] >= 1
