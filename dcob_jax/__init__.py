@@ -39,7 +39,7 @@ _LAZY = {
     "nearest_bf_distances": "dcob",
     "BasisSet": "ngnet", "features": "ngnet", "jittered_grid": "ngnet",
     "log_gaussians": "ngnet", "make_basis_set": "ngnet",
-    "load_ngnet": "ngnet_file", "save_ngnet": "ngnet_file",
+    "load_ngnet": "bf.dat_format", "save_ngnet": "bf.dat_format",
     "boltzmann_sample": "q_lambda", "peng_q_lambda": "q_lambda", "step_size": "q_lambda",
     "temperature": "q_lambda",
     "make_train": "runner", "run": "runner",

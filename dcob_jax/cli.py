@@ -3,7 +3,7 @@
 ``dcob-nav`` runs the navigation comparison of Fig. 4 and ``dcob-humanoid`` the crawl and jump
 comparisons of Figs. 6 and 8: every action set × seed in one batched, compiled program, with
 progress, results written as it goes (npz + JSON), resume, and a plot and summary at the end.
-``dcob-ngnet-em`` generates the humanoid's basis functions (:mod:`dcob_jax.bf_pipeline`).
+``dcob-ngnet-em`` generates the humanoid's basis functions (:mod:`dcob_jax.bf.command`).
 
 The parsers import nothing heavy (``--help`` starts in a fraction of a second; JAX is imported
 after parsing). Every check of the user's input runs before anything is compiled or simulated,
@@ -26,7 +26,7 @@ import time
 import zipfile
 
 
-class UsageError(Exception):
+class UsageError(ValueError):
     """Bad input found after parsing; printed as one ``error:`` line, exit status 2."""
 
 
@@ -375,7 +375,7 @@ def humanoid_main(argv=None) -> int:
 
 
 def ngnet_em_main(argv=None) -> int:
-    from dcob_jax.bf_pipeline import main
+    from dcob_jax.bf.command import main
 
     return main(argv)
 

@@ -41,21 +41,17 @@ def load_basis(source: str | BasisSet, *, dim: int) -> tuple[BasisSet, dict]:
         except ValueError:
             raise ValueError(f"bf: got {source!r}; expected 'grid:<non-negative integer>'") from None
         return jittered_grid(seed), dict(kind="jittered_grid", seed=seed, units=64)
+    grid = " or 'grid:<seed>'" if dim == 2 else ""
     if not os.path.exists(source):
-        raise ValueError(f"bf: {source!r} is neither 'grid:<seed>' nor an existing file")
+        raise ValueError(f"bf: {source!r} does not exist; expected an NGnet .dat file{grid}")
     if os.path.isdir(source):
-        grid = " or 'grid:<seed>'" if dim == 2 else ""
         raise ValueError(f"bf: {source!r} is a folder; expected an NGnet .dat file{grid}")
     try:
-        units = load_ngnet(source, dim=dim)
-    except UnicodeDecodeError:
-        raise ValueError(f"bf: {source!r} is not an NGnet .dat file (not ASCII text)") from None
-    except OSError as e:
-        raise ValueError(f"bf: cannot read {source!r} ({e.strerror or e})") from None
+        units = load_ngnet(source, dim=dim)  # every problem a ValueError naming the file
     except ValueError as e:
-        # the parser names the file and the problem; say which input it was and what it expects
-        msg = str(e).removeprefix("bf_file: ")
-        raise ValueError(f"bf: not a usable NGnet .dat file: {msg}") from None
+        msg = str(e)
+        raise ValueError("bf: " + msg.removeprefix("bf_file: ") if msg.startswith("bf_file: ")
+                         else f"bf: not an NGnet .dat file: {msg}") from None
     with open(source, "rb") as f:
         digest = hashlib.sha256(f.read()).hexdigest()
     return units.basis_set(name=source), dict(kind="file", path=os.path.abspath(source),

@@ -157,8 +157,6 @@ def test_command_caps_the_cpu_isa_before_any_jax_work():
     assert "--xla_cpu_max_isa=AVX" in out.stdout
 
 
-@pytest.mark.xfail(strict=True, reason="dcob_jax/__init__.py imports JAX eagerly (issue 10 item "
-                   "5, not the bf package's); remove this mark when the package import is light")
 def test_console_script_help_imports_no_jax():
     assert "jax" not in _modules_after_help("import sys\nfrom dcob_jax.cli import ngnet_em_main\n")
 

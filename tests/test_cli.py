@@ -81,8 +81,8 @@ NAV_BAD = [
     (["--set", "no_such_flag=1"], "--set no_such_flag:"),
     (["--bf", "grid:x"], "--bf: got 'grid:x'"),
     (["--bf", "{tmp}"], "--bf: '{tmp}' is a folder"),
-    (["--bf", sys.executable], "is not an NGnet .dat file (not ASCII text)"),
-    (["--bf", "{file}"], "--bf: not a usable NGnet .dat file: {file}"),
+    (["--bf", sys.executable], "--bf: " + sys.executable + " is not an NGnet .dat file (not ASCII text"),
+    (["--bf", "{file}"], "--bf: not an NGnet .dat file: {file}"),
     (["--out", "{file}"], "--out: '{file}' is a file"),
     (["--out", "{file}/sub"], "--out: '{file}/sub' cannot be a folder: '{file}' is a file"),
 ]
@@ -185,8 +185,8 @@ HUMANOID_BAD_INPUT = [
     (["--action-sets", "DCOB,R3"], "--action-sets: unknown action set 'R3'"),
     (["--set", "gamma=2"], "--set gamma: got 2"),
     (["--bf", "{tmp}"], "--bf: '{tmp}' is a folder; expected an NGnet .dat file"),
-    (["--bf", "{file}"], "--bf: not a usable NGnet .dat file: {file}"),
-    (["--bf", "/no/such.dat"], "--bf: '/no/such.dat' is neither"),
+    (["--bf", "{file}"], "--bf: not an NGnet .dat file: {file}"),
+    (["--bf", "/no/such.dat"], "--bf: '/no/such.dat' does not exist; expected an NGnet .dat file"),
     (["--out", "{file}"], "--out: '{file}' is a file"),
     (["--out", "{file}/sub"], "cannot be a folder"),
 ]
