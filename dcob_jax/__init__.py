@@ -47,16 +47,20 @@ _LAZY = {
     "format_summary": "results", "load_result": "results", "summarise": "results",
     "plot_learning_curves": "plots",
 }
-_SUBMODULES = ("navigation",)
 
 
 def __getattr__(name):
     if name in _LAZY:
         value = getattr(importlib.import_module(f"dcob_jax.{_LAZY[name]}"), name)
-    elif name in _SUBMODULES:
-        value = importlib.import_module(f"dcob_jax.{name}")
-    else:
-        raise AttributeError(f"module 'dcob_jax' has no attribute {name!r}")
+    else:  # a submodule, e.g. dcob_jax.navigation, as when the package imported them all
+        try:
+            value = None if name.startswith("_") else importlib.import_module(f"dcob_jax.{name}")
+        except ModuleNotFoundError as e:
+            if e.name != f"dcob_jax.{name}":
+                raise
+            value = None
+        if value is None:
+            raise AttributeError(f"module 'dcob_jax' has no attribute {name!r}")
     globals()[name] = value
     return value
 

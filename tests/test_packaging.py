@@ -38,3 +38,18 @@ def test_readme_shows_each_install_and_says_why():
     for text in ("pip install -e .", "pip install -e '.[mjx]'", "pip install -e '.[cuda", "jax[cuda13]",
                  'python -c "import jax; print(jax.devices())"', "mujoco==4.0.1", "<0.12"):
         assert text in readme, text
+
+
+def test_package_import_is_light_and_every_public_name_resolves():
+    import subprocess
+    import sys
+
+    code = "import sys, dcob_jax; print(sorted(m for m in ('jax', 'mujoco', 'matplotlib') if m in sys.modules))"
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"})
+    assert p.returncode == 0 and p.stdout.strip() == "[]", p.stdout + p.stderr
+    import dcob_jax
+
+    for name in dcob_jax.__all__:
+        assert getattr(dcob_jax, name) is not None, name
+    assert dcob_jax.runner.run is dcob_jax.run  # submodules as attributes, as before
