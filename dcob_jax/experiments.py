@@ -41,17 +41,18 @@ def load_basis(source: str | BasisSet, *, dim: int) -> tuple[BasisSet, dict]:
         except ValueError:
             raise ValueError(f"bf: got {source!r}; expected 'grid:<non-negative integer>'") from None
         return jittered_grid(seed), dict(kind="jittered_grid", seed=seed, units=64)
-    grid = " or 'grid:<seed>'" if dim == 2 else ""
     if not os.path.exists(source):
-        raise ValueError(f"bf: {source!r} does not exist; expected an NGnet .dat file{grid}")
+        raise ValueError(f"bf: {source!r} is neither 'grid:<seed>' nor an existing file" if dim == 2
+                         else f"bf: {source!r} is not an existing file; expected an NGnet .dat file")
     if os.path.isdir(source):
+        grid = " or 'grid:<seed>'" if dim == 2 else ""
         raise ValueError(f"bf: {source!r} is a folder; expected an NGnet .dat file{grid}")
     try:
         units = load_ngnet(source, dim=dim)  # every problem a ValueError naming the file
-    except ValueError as e:
-        msg = str(e)
-        raise ValueError("bf: " + msg.removeprefix("bf_file: ") if msg.startswith("bf_file: ")
-                         else f"bf: not an NGnet .dat file: {msg}") from None
+    except ValueError as e:  # the parser's own messages start with the file; say what it is for
+        if str(e).startswith("bf_file: "):
+            raise
+        raise ValueError(f"bf_file: not an NGnet .dat file: {e}") from None
     with open(source, "rb") as f:
         digest = hashlib.sha256(f.read()).hexdigest()
     return units.basis_set(name=source), dict(kind="file", path=os.path.abspath(source),

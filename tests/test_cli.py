@@ -186,7 +186,7 @@ HUMANOID_BAD_INPUT = [
     (["--set", "gamma=2"], "--set gamma: got 2"),
     (["--bf", "{tmp}"], "--bf: '{tmp}' is a folder; expected an NGnet .dat file"),
     (["--bf", "{file}"], "--bf: not an NGnet .dat file: {file}"),
-    (["--bf", "/no/such.dat"], "--bf: '/no/such.dat' does not exist; expected an NGnet .dat file"),
+    (["--bf", "/no/such.dat"], "--bf: '/no/such.dat' is not an existing file; expected an NGnet .dat file"),
     (["--out", "{file}"], "--out: '{file}' is a file"),
     (["--out", "{file}/sub"], "cannot be a folder"),
 ]
