@@ -7,8 +7,9 @@ progress, results written as it goes (npz + JSON), resume, and a plot and summar
 
 The parsers import nothing heavy (``--help`` starts in a fraction of a second; JAX is imported
 after parsing). Every check of the user's input runs before anything is compiled or simulated,
-and every error is one line, ``dcob-<cmd>: error: <flag>: …``, with exit status 2. Ctrl-C ends a
-run with one line saying how to resume it, exit status 130.
+and every error is one line, ``dcob-<cmd>: error: <flag>: …``, with exit status 2
+(``DCOB_JAX_DEBUG=1`` shows the traceback behind it). Ctrl-C ends a run with one line saying how
+to resume it, exit status 130.
 """
 
 from __future__ import annotations
@@ -187,6 +188,8 @@ def _main(prog: str, parser: argparse.ArgumentParser, body, argv) -> int:
     try:
         return body(args)
     except UsageError as e:
+        if os.environ.get("DCOB_JAX_DEBUG"):  # the traceback behind the line
+            raise
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
@@ -196,7 +199,7 @@ def _main(prog: str, parser: argparse.ArgumentParser, body, argv) -> int:
         return 130
 
 
-def _run(prog: str, exp, args, out: str, name: str, overrides: dict, **kw):
+def _run(exp, args, out: str, name: str, overrides: dict, **kw):
     """``runner.run`` with the runner's input and checkpoint errors as one line."""
     from dcob_jax import runner
 
@@ -278,7 +281,7 @@ def _nav(args) -> int:
     from dcob_jax.results import summarise
 
     t0 = time.perf_counter()
-    res = _run("dcob-nav", exp, args, args.out, args.name, overrides)
+    res = _run(exp, args, args.out, args.name, overrides)
     wall = time.perf_counter() - t0
     rows = summarise(res)
     png = plot_learning_curves(
@@ -356,7 +359,7 @@ def _humanoid(args) -> int:
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     t0 = time.perf_counter()
-    res = _run("dcob-humanoid", exp, args, out, args.task, overrides, devices=args.devices)
+    res = _run(exp, args, out, args.task, overrides, devices=args.devices)
     wall = time.perf_counter() - t0
     rows = summarise(res)
     png = plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
