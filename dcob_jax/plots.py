@@ -86,3 +86,131 @@ def plot_learning_curves(result: RunResult, path: str, *, title: str = "", smoot
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+# ---------------------------------------------------------------------------------------------
+# the paper's Figs. 4, 6 and 8 with their report
+
+PAPER_STYLES = {"DCOB": dict(color="k", lw=2.4, ls="-", zorder=5),
+                "GRID3": dict(color="tab:blue", lw=1.6, ls="--", zorder=4),
+                "GRID5": dict(color="tab:red", lw=1.6, ls="-.", zorder=3)}
+
+
+def paper_smoothing(episodes: int) -> int:
+    """The moving average drawn for a curve of ``episodes`` episodes: about a hundredth of the
+    run (1000 → 10, 2000 → 20, 5000 → 50), at least 1 and at most 50."""
+    return int(min(50, max(1, round(episodes / 100))))
+
+
+def _paper_style(name: str, i: int, count: int) -> dict:
+    if name in PAPER_STYLES:
+        return dict(PAPER_STYLES[name])
+    import matplotlib.pyplot as plt
+
+    return dict(color=plt.get_cmap("viridis")(i / max(1, count - 1) * 0.9), lw=1.2, ls="-", zorder=2)
+
+
+def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = None,
+                      smooth: int | None = None, min_learners: int | None = None):
+    """The figure of :func:`figure_report`, not saved (the caller closes it): mean return per
+    episode over the included learners per action set with its 95 % band, DCOB in bold black,
+    GRID3 dashed blue, GRID5 dash-dotted red (radial sets in viridis), a centred moving average of
+    ``smooth`` episodes (``None``: :func:`paper_smoothing`) stated in the title, the diverged
+    count in the legend, and for a partial run "partial: N of E episodes" in the title with the
+    curves drawn only where every included learner (or ``min_learners``) completed the episode.
+    ``report`` (:func:`dcob_jax.results.figures.paper_report`) adds DCOB's 90 % target line."""
+    from dcob_jax.results import figures
+
+    figures.check_task(task)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
+
+    curves = figures.figure_curves(result, min_learners)
+    drawn = max((c.drawn for c in curves), default=0)
+    if smooth is None:
+        smooth = paper_smoothing(drawn)
+    if isinstance(smooth, bool) or not isinstance(smooth, (int, np.integer)) or smooth < 1:
+        raise ValueError(f"smooth: got {smooth!r}; expected a positive integer (1: no smoothing)")
+    fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=130)
+    for i, c in enumerate(curves):
+        style = _paper_style(c.name, i, len(curves))
+        label = f"{c.name} (n = {c.n}" + (f"; {c.diverged} diverged, excluded" if c.diverged else "") + ")"
+        if c.drawn == 0:
+            ax.plot([], [], label=label + ": no episode yet", **style)
+            continue
+        ep = np.arange(1, c.drawn + 1)
+        m = _smooth(c.mean, min(smooth, c.drawn))
+        hw = _smooth(np.nan_to_num(c.half_width), min(smooth, c.drawn))
+        marker = dict(marker="o", ms=3) if c.drawn <= 20 else {}
+        ax.plot(ep, m, label=label, **style, **marker)
+        if c.n > 1:
+            ax.fill_between(ep, m - hw, m + hw, alpha=0.15, color=style["color"], lw=0,
+                            zorder=style["zorder"] - 1)
+    handles, labels = ax.get_legend_handles_labels()
+    if any(c.n > 1 for c in curves):
+        handles.append(Patch(color="0.5", alpha=0.3, lw=0))
+        labels.append("shaded: 95 % CI of the mean over runs")
+    level = (report or {}).get("level", {})
+    if level.get("defined"):
+        handles.append(ax.axhline(level["target"], color="0.35", lw=0.8, ls=":"))
+        labels.append(f"DCOB's 90 % level S + 0.9 (F − S) = {level['target']:+.2f}")
+    figure, title = figures.FIGURES[task]
+    planned = int(np.asarray(result.returns).shape[1])
+    done = figures.common_episodes(result)
+    if done < planned:
+        need = "all included learners" if min_learners is None else f"at least {min_learners} learners"
+        handles.append(Patch(color="none"))
+        labels.append(f"drawn where {need} completed the episode")
+    runs = sorted({c.n for c in curves})
+    head = f"{title} (cf. {figure}): mean over {runs[0] if len(runs) == 1 else 'n'} runs"
+    if done < planned:
+        head += f" — partial: {done} of {planned} episodes"
+    note = f"centred moving average of {smooth} episodes" if smooth > 1 else "no smoothing"
+    ax.set_title(f"{head}\n{note}", fontsize=10)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("return per episode")
+    ax.set_xlim(1, max(planned if done < planned else drawn, 2))
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.grid(alpha=0.3)
+    ax.legend(handles, labels, fontsize=8, loc="best", framealpha=0.9)
+    fig.tight_layout()
+    return fig
+
+
+def figure_report(result: RunResult, *, task: str, out_dir: str, stem: str,
+                  smooth: int | None = None, min_learners: int | None = None,
+                  source: str | None = None, n_boot: int | None = None) -> dict:
+    """The paper's figure for ``task`` ('crawl': Fig. 6, 'jump': Fig. 8, 'navigation': Fig. 4)
+    from ``result``: writes ``<out_dir>/<stem>.png`` (:func:`draw_paper_figure`),
+    ``<stem>.json`` (:func:`dcob_jax.results.figures.paper_report`: windows, episodes to 90 %,
+    claims, diverged learners, provenance) and ``<stem>.md`` (the same as prose and tables).
+    Returns the report, with the paths written under ``"files"``."""
+    import os
+
+    import matplotlib.pyplot as plt
+
+    from dcob_jax.results import figures
+    from dcob_jax.results.io import atomic_json
+
+    kw = {} if n_boot is None else dict(n_boot=n_boot)
+    report = figures.paper_report(result, task, min_learners=min_learners, source=source, **kw)
+    if smooth is None:
+        smooth = paper_smoothing(max((c.drawn for c in figures.figure_curves(result, min_learners)),
+                                     default=0))
+    report["smoothing"] = int(smooth)
+    os.makedirs(out_dir, exist_ok=True)
+    png = os.path.join(out_dir, stem + ".png")
+    fig = draw_paper_figure(result, task, report=report, smooth=smooth, min_learners=min_learners)
+    fig.savefig(png)
+    plt.close(fig)
+    md = os.path.join(out_dir, stem + ".md")
+    js = os.path.join(out_dir, stem + ".json")
+    report["files"] = dict(png=png, md=md, json=js)
+    atomic_json(js, report)
+    with open(md, "w") as f:
+        f.write(figures.format_report(report, png=os.path.basename(png)))
+    return report

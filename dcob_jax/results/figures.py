@@ -1,0 +1,555 @@
+"""The paper's learning-curve figures read off a run: Fig. 4 (navigation), Fig. 6 (crawl) and
+Fig. 8 (jump). Per action set, the window means with 95 % CIs, the episodes to reach 90 % of
+DCOB's final level, the diverged learners (named, excluded) and the paper's claims about each
+figure, each judged from those numbers by a stated test. Numbers only; the figure itself is drawn
+by :func:`dcob_jax.plots.figure_report`.
+
+Definitions (also written into every report, :data:`DEFINITIONS`):
+
+* **Included learners**: those that did not diverge. A learner's episode counts once it has
+  completed it (index < ``completed``); later entries are ignored even where they are not NaN.
+* **Completed part**: the episodes every included learner of every action set has completed,
+  ``1 … N``; windows and claims use only these, so every action set is compared on the same
+  episodes. ``N`` < the planned episodes marks a *partial* run.
+* **Windows**: episodes 1–100, 1–500, the last 100 and the last 500 of the completed part, each
+  where the completed part has that many episodes. The unit of the CI is the learner's mean over
+  the window (:func:`dcob_jax.results.summarise`): mean over learners ± t₀.₉₇₅·sd/√n.
+* **Final level** ``F``: DCOB's mean over its last 100 completed episodes (the "last 100"
+  window). **Start** ``S``: DCOB's mean over episodes 1–10. **Target** ``T = S + 0.9·(F − S)``,
+  one number for every action set. Returns may be negative (the crawl's are), so "reaching"
+  means crossing ``T`` in the direction DCOB improved: ``sign(F − S)·(m − T) ≥ 0``.
+* **Episodes to 90 %**: the first episode ``e ≥ 10`` at which the trailing moving average of 10
+  episodes (episodes ``e−9 … e``) of the set's mean curve reaches ``T``; "not reached" if it never
+  does. Its 95 % CI: percentiles 2.5 and 97.5 over bootstrap resamples of the set's learners (the
+  target held fixed; a resample that never reaches it counts as never, +∞). Undefined when DCOB
+  did not measurably improve (the CI of its learners' ``final − start`` includes 0).
+* **"Clearly" better** (one measure, sets A and B): A's 95 % CI lies wholly above B's (for
+  episodes to 90 %: wholly earlier). Overlapping intervals decide nothing. Early speed is measured
+  by the windows 1–100 and 1–500 (a higher early mean return is faster learning) and by episodes
+  to 90 % where both sets reach the target; final performance by the last-100 window (the last
+  500 is shown beside it).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from typing import NamedTuple
+
+import numpy as np
+
+from dcob_jax.results.io import RunResult
+from dcob_jax.results.summary import learning_curves, summarise, t975
+
+REFERENCE = "DCOB"
+MA_WINDOW = 10  # the moving average of the episodes-to-90 % test
+START_EPISODES = 10  # DCOB's start level: its mean over episodes 1 … 10
+FRACTION = 0.9
+FINAL_WINDOW = 100
+N_BOOT = 1000
+
+HOLDS, FAILS, UNDECIDED, NOT_YET = "holds", "does not hold", "undecided", "cannot be judged yet"
+
+DEFINITIONS = {
+    "included_learners": "learners that did not diverge; an episode counts once the learner has "
+                         "completed it (index < completed)",
+    "completed_part": "episodes 1..N that every included learner of every action set has "
+                      "completed; N < planned episodes marks a partial run",
+    "windows": "episodes 1-100, 1-500, last 100, last 500 of the completed part, each only where "
+               "it exists; mean over learners of the learner's window mean ± t_0.975 sd/sqrt(n)",
+    "final_level": "F = DCOB's mean return over its last 100 completed episodes",
+    "start_level": "S = DCOB's mean return over episodes 1-10",
+    "target": "T = S + 0.9 (F - S), the same for every action set; reached when "
+              "sign(F - S) (m - T) >= 0, so it works for negative returns",
+    "episodes_to_90": "first episode e >= 10 where the trailing 10-episode moving average of the "
+                      "set's mean curve reaches T ('not reached' if never); 95 % CI: 2.5/97.5 "
+                      "percentiles over 1000 bootstrap resamples of the set's learners (T fixed; "
+                      "never = +inf); undefined if DCOB's final - start CI includes 0",
+    "clearly": "A is clearly better than B on a measure when A's 95 % CI lies wholly above B's "
+               "(episodes to 90 %: wholly earlier); overlapping CIs decide nothing",
+    "speed_measures": "windows 1-100 and 1-500 (higher = faster) and episodes to 90 % where both "
+                      "sets reach T",
+    "final_measure": "the last-100 window (the last-500 window shown beside it)",
+}
+
+
+class Claim(NamedTuple):
+    id: str
+    paper: str  # what the paper says, near its words
+    test: str  # the test, in words
+    kind: str  # "faster_or_equal" | "fastest" | "slowest" | "best_final" | "worst_final"
+    subject: str  # the action set the claim is about
+    others: tuple  # the sets it is compared with (empty: every other set)
+
+
+CLAIMS = {
+    "crawl": (
+        Claim("crawl-1", "GRID3 learns as fast as, or slightly faster than, DCOB (early)",
+              "no speed measure shows DCOB clearly faster than GRID3", "faster_or_equal", "GRID3",
+              ("DCOB",)),
+        Claim("crawl-2", "DCOB's final performance is clearly the best",
+              "DCOB's last-100 CI lies above every other set's", "best_final", "DCOB", ()),
+        Claim("crawl-3", "GRID5 is inferior in learning speed",
+              "against every other set GRID5 is clearly slower on at least one speed measure and "
+              "clearly faster on none", "slowest", "GRID5", ()),
+        Claim("crawl-4", "GRID5 is inferior in acquired performance",
+              "GRID5's last-100 CI lies below every other set's", "worst_final", "GRID5", ()),
+    ),
+    "jump": (
+        Claim("jump-1", "GRID3 learns faster than the others (early)",
+              "against every other set GRID3 is clearly faster on at least one speed measure and "
+              "clearly slower on none", "fastest", "GRID3", ()),
+        Claim("jump-2", "GRID3's acquired performance is the worst",
+              "GRID3's last-100 CI lies below every other set's", "worst_final", "GRID3", ()),
+        Claim("jump-3", "DCOB ends best",
+              "DCOB's last-100 CI lies above every other set's", "best_final", "DCOB", ()),
+    ),
+    "navigation": (
+        Claim("navigation-1", "DCOB learns faster than every radial action set",
+              "against every other set DCOB is clearly faster on at least one speed measure and "
+              "clearly slower on none", "fastest", "DCOB", ()),
+    ),
+}
+
+FIGURES = {"crawl": ("Fig. 6", "Crawling task"), "jump": ("Fig. 8", "Jumping task"),
+           "navigation": ("Fig. 4", "Navigation task")}
+PAPER_EPISODES = {"crawl": 2000, "jump": 5000}  # the spec's counts (issue 12), 10 runs each
+
+
+def check_task(task: str) -> str:
+    if task not in CLAIMS:
+        raise ValueError(f"task: got {task!r}; expected one of {', '.join(CLAIMS)}")
+    return task
+
+
+# ---------------------------------------------------------------------------------------------
+# the completed part of a run
+
+
+def completed_returns(result: RunResult) -> RunResult:
+    """The result with every entry a learner has not completed (index ≥ ``completed``) set to
+    NaN, so what was left in the array beyond a partial run's end cannot leak into a mean."""
+    r = np.array(result.returns, float)
+    done = np.arange(r.shape[1])[None, :] < np.asarray(result.completed)[:, None]
+    return result._replace(returns=np.where(done, r, np.nan))
+
+
+def _single_setting(result: RunResult) -> None:
+    if len(np.unique(np.asarray(result.labels["hyper_index"]))) > 1:
+        raise ValueError("result: holds several hyperparameter settings; the paper's figures "
+                         "compare action sets at one setting (select one first)")
+
+
+def common_episodes(result: RunResult) -> int:
+    """N: the episodes every included (non-diverged) learner has completed."""
+    ok = ~np.asarray(result.diverged, bool)
+    return int(np.min(np.asarray(result.completed)[ok])) if ok.any() else 0
+
+
+class SetCurve(NamedTuple):
+    name: str
+    mean: np.ndarray  # (D,) mean over the included learners that completed each episode
+    half_width: np.ndarray  # (D,) 95 % CI half-width per episode
+    n: int  # included learners
+    drawn: int  # D: episodes drawn (1 … D)
+    diverged: int
+
+
+def figure_curves(result: RunResult, min_learners: int | None = None) -> list[SetCurve]:
+    """Per action set the mean curve and its band, drawn only over episodes 1 … D where every
+    included learner of the set has completed the episode (``min_learners=None``) or at least
+    ``min_learners`` of them have (a partial run with a few learners ahead)."""
+    res = completed_returns(result)
+    set_idx = np.asarray(res.labels["set_index"])
+    comp = np.asarray(res.completed)
+    div = np.asarray(res.diverged, bool)
+    out = []
+    for s, c in enumerate(learning_curves(res)):
+        ok = (set_idx == s) & ~div
+        done = np.sort(comp[ok])[::-1]  # learners' completed episodes, most first
+        need = c.n if min_learners is None else min(max(1, min_learners), c.n)
+        d = int(done[need - 1]) if c.n else 0
+        out.append(SetCurve(c.name, c.mean[:d], c.half_width[:d], c.n, d,
+                            len(c.diverged_seeds)))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# episodes to reach a level
+
+
+def trailing_mean(y: np.ndarray, window: int = MA_WINDOW) -> np.ndarray:
+    """Trailing moving average over the last axis: out[..., i] = mean(y[..., i−window+1 … i]),
+    defined from i = window − 1 (0-based); shape (..., E − window + 1)."""
+    y = np.asarray(y, float)
+    c = np.cumsum(np.concatenate([np.zeros(y.shape[:-1] + (1,)), y], axis=-1), axis=-1)
+    return (c[..., window:] - c[..., :-window]) / window
+
+
+def episodes_to_level(curve: np.ndarray, target: float, direction: float,
+                      window: int = MA_WINDOW):
+    """First episode (1-based) e ≥ ``window`` at which the trailing ``window``-episode moving
+    average of ``curve`` (..., E) reaches ``target``: ``direction·(ma − target) ≥ 0`` with
+    ``direction = sign(final − start)``. Returns an int (or, for a batch, a float array) with
+    ``inf`` where the level is never reached."""
+    ma = trailing_mean(curve, window)
+    with np.errstate(invalid="ignore"):
+        hit = np.sign(direction) * (ma - target) >= 0
+    first = np.where(hit.any(axis=-1), np.argmax(hit, axis=-1) + window, np.inf)
+    if np.ndim(first) == 0:
+        return int(first) if math.isfinite(first) else math.inf
+    return first
+
+
+def _bootstrap_episodes(x: np.ndarray, target: float, direction: float, n_boot: int, seed: int):
+    """Episodes to the level for ``n_boot`` resamples of the learners (rows of ``x``)."""
+    n = x.shape[0]
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(n_boot, n))
+    weights = np.zeros((n_boot, n))
+    np.add.at(weights, (np.arange(n_boot)[:, None], idx), 1.0 / n)
+    return episodes_to_level(weights @ x, target, direction)
+
+
+def _finite(v):
+    return None if v is None or not math.isfinite(v) else v
+
+
+# ---------------------------------------------------------------------------------------------
+# comparisons
+
+
+def _window_cmp(a: dict, b: dict) -> int:
+    """+1: a's CI wholly above b's; −1: wholly below; 0: overlapping or no interval."""
+    if a is None or b is None or a.get("ci95") is None or b.get("ci95") is None:
+        return 0
+    if a["mean"] - a["ci95"] > b["mean"] + b["ci95"]:
+        return 1
+    if a["mean"] + a["ci95"] < b["mean"] - b["ci95"]:
+        return -1
+    return 0
+
+
+def _t90_cmp(a: dict, b: dict):
+    """+1: a reaches the target clearly earlier than b; −1 clearly later; 0 overlapping; None
+    when the measure does not apply (undefined, or one of them never reaches the target)."""
+    if a is None or b is None or a["episode"] is None or b["episode"] is None:
+        return None
+    lo_a, hi_a = a["ci95"]
+    lo_b, hi_b = b["ci95"]
+    hi_a = math.inf if hi_a is None else hi_a
+    hi_b = math.inf if hi_b is None else hi_b
+    if hi_a < lo_b:
+        return 1
+    if hi_b < lo_a:
+        return -1
+    return 0
+
+
+def _fmt_w(w: dict) -> str:
+    if w is None or w.get("mean") is None:
+        return "—"
+    if w.get("ci95") is None:
+        return f"{w['mean']:+.3f} (n = {w['n']}, no CI)"
+    return f"{w['mean']:+.3f} ± {w['ci95']:.3f}"
+
+
+def _fmt_t(t: dict) -> str:
+    if t is None:
+        return "—"
+    if t["episode"] is None:
+        return "not reached"
+    lo, hi = t["ci95"]
+    return f"{t['episode']} [{lo}, {'never' if hi is None else hi}]"
+
+
+def _speed_measures(report: dict, a: str, b: str) -> list[tuple[str, int, str]]:
+    """The speed comparisons of set a against set b that the run has: (measure, ±1/0, numbers)."""
+    out = []
+    for label in report["early_windows"]:
+        wa, wb = report["windows"][a][label], report["windows"][b][label]
+        out.append((label, _window_cmp(wa, wb), f"{label} {_fmt_w(wa)} vs {_fmt_w(wb)}"))
+    ta, tb = report["episodes_to_90"].get(a), report["episodes_to_90"].get(b)
+    c = _t90_cmp(ta, tb)
+    if c is not None:
+        out.append(("episodes to 90 %", c, f"episodes to 90 % {_fmt_t(ta)} vs {_fmt_t(tb)}"))
+    return out
+
+
+def _judge(claim: Claim, report: dict) -> dict:
+    names = report["action_sets"]
+    res = dict(id=claim.id, paper=claim.paper, test=claim.test, subject=claim.subject)
+    missing = [s for s in (claim.subject,) + claim.others if s not in names]
+    if missing:
+        return dict(res, verdict=NOT_YET, evidence=[],
+                    reason=f"the run has no action set {', '.join(missing)}")
+    others = list(claim.others) or [s for s in names if s != claim.subject]
+    if not others:
+        return dict(res, verdict=NOT_YET, evidence=[], reason="the run has no set to compare with")
+    if not report["n_included"].get(claim.subject):
+        return dict(res, verdict=NOT_YET, evidence=[], reason=f"{claim.subject} has no included learner")
+    evidence = []
+    if claim.kind in ("best_final", "worst_final"):
+        if report["partial"]:
+            return dict(res, verdict=NOT_YET, evidence=[],
+                        reason=f"partial run ({report['completed_episodes']} of "
+                               f"{report['episodes']} episodes): the final performance is not known yet")
+        label = report["final_window"]
+        if label is None:
+            return dict(res, verdict=NOT_YET, evidence=[], reason="the run has no last-100 window")
+        sign = 1 if claim.kind == "best_final" else -1
+        cmps = []
+        extra = report["final_window_500"]
+        for o in others:
+            wa, wb = report["windows"][claim.subject][label], report["windows"][o][label]
+            raw = _window_cmp(wa, wb)
+            cmps.append(raw * sign)
+            words = {1: f"{claim.subject} clearly above", -1: f"{claim.subject} clearly below",
+                     0: "CIs overlap"}
+            line = f"vs {o}: {label} {_fmt_w(wa)} vs {_fmt_w(wb)} ({words[raw]})"
+            if extra is not None:
+                ea, eb = report["windows"][claim.subject][extra], report["windows"][o][extra]
+                line += (f"; beside it, {extra} {_fmt_w(ea)} vs {_fmt_w(eb)} "
+                         f"({words[_window_cmp(ea, eb)]})")
+            evidence.append(line)
+        verdict = HOLDS if all(c == 1 for c in cmps) else FAILS if any(c == -1 for c in cmps) else UNDECIDED
+        return dict(res, verdict=verdict, evidence=evidence, reason="")
+    # speed claims
+    if not report["early_windows"] and not report["episodes_to_90"]:
+        return dict(res, verdict=NOT_YET, evidence=[],
+                    reason=f"the completed part ({report['completed_episodes']} episodes) is "
+                           f"shorter than the first window (episodes 1-100)")
+    per_other = []
+    for o in others:
+        ms = _speed_measures(report, claim.subject, o)
+        words = {1: f"{claim.subject} clearly faster", -1: f"{o} clearly faster", 0: "CIs overlap"}
+        evidence.append(f"vs {o}: " + "; ".join(f"{t} ({words[c]})" for _, c, t in ms))
+        if claim.kind == "slowest":
+            ms = [(m, -c, t) for m, c, t in ms]
+        per_other.append([c for _, c, _ in ms])
+    if claim.kind == "faster_or_equal":
+        verdict = FAILS if any(-1 in cs for cs in per_other) else HOLDS
+    else:  # fastest / slowest: clearly ahead of every other set on some measure, behind on none
+        if any(-1 in cs for cs in per_other):
+            verdict = FAILS
+        elif all(1 in cs for cs in per_other):
+            verdict = HOLDS
+        else:
+            verdict = UNDECIDED
+    reason = ""
+    if report["partial"]:
+        reason = (f"partial run: speed judged on the completed episodes 1-"
+                  f"{report['completed_episodes']} only (episodes to 90 % needs the final level)")
+    return dict(res, verdict=verdict, evidence=evidence, reason=reason)
+
+
+# ---------------------------------------------------------------------------------------------
+# the report
+
+
+def _windows(n_done: int) -> tuple[list, list]:
+    early = [(f"episodes 1-{k}", 1, k) for k in (100, 500) if n_done >= k]
+    late = [(f"last {k} (episodes {n_done - k + 1}-{n_done})", n_done - k + 1, n_done)
+            for k in (100, 500) if n_done >= k]
+    return early, late
+
+
+def _diverged(result: RunResult) -> list[dict]:
+    names = result.labels["set_names"]
+    out = []
+    for w in np.flatnonzero(np.asarray(result.diverged, bool)):
+        at = int(np.asarray(result.diverged_at)[w])
+        out.append(dict(action_set=names[int(result.labels["set_index"][w])],
+                        seed=int(result.labels["seed"][w]), world=int(w),
+                        episode=(at + 1) if at >= 0 else None))
+    return out
+
+
+def _provenance(info: dict) -> dict:
+    meta = info.get("metadata", {})
+    env = info.get("environment", {})
+    keep_env = {k: env[k] for k in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "python",
+                                    "backend", "device_kind", "cpu_count") if k in env}
+    return dict(config=meta.get("config"), task=meta.get("task"), bf=meta.get("bf"),
+                num_actions=dict(zip(meta.get("action_sets", []), meta.get("num_actions", []))),
+                versions=keep_env, card=env.get("device_kind"),
+                wall_time=dict(init_s=info.get("init_s"), compile_s=info.get("compile_s"),
+                               run_s=info.get("run_s"), chunks=info.get("chunks"),
+                               resumed_from_chunk=info.get("resumed_from_chunk")),
+                fingerprint=info.get("fingerprint"), complete=info.get("complete"))
+
+
+def paper_report(result: RunResult, task: str, *, min_learners: int | None = None,
+                 n_boot: int = N_BOOT, source: str | None = None) -> dict:
+    """Everything the paper's figure for ``task`` ('crawl': Fig. 6, 'jump': Fig. 8,
+    'navigation': Fig. 4) says, read off ``result``: per action set the windows, the episodes to
+    90 % of DCOB's final level, the claims judged, the diverged learners and the run's provenance.
+    A plain dict of JSON values (no NaN). See the module docstring for the definitions."""
+    check_task(task)
+    _single_setting(result)
+    res = completed_returns(result)
+    names = list(res.labels["set_names"])
+    set_idx = np.asarray(res.labels["set_index"])
+    div = np.asarray(res.diverged, bool)
+    planned = int(res.returns.shape[1])
+    n_done = common_episodes(res)
+    partial = n_done < planned
+    early, late = _windows(n_done)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        rows = summarise(res, windows=early + late) if early + late else [
+            dict(action_set=n) for n in names]
+    windows = {r["action_set"]: {k: v for k, v in r.items() if isinstance(v, dict)} for r in rows}
+    final_label = late[0][0] if late else None
+    final_500 = late[1][0] if len(late) > 1 else None
+
+    # DCOB's start, final level and the target
+    level = dict(defined=False, reason="")
+    t90 = {}
+    ref_rows = (set_idx == names.index(REFERENCE)) & ~div if REFERENCE in names else np.zeros(0, bool)
+    if not ref_rows.any():
+        level["reason"] = f"the run has no included {REFERENCE} learner"
+    elif partial:
+        level["reason"] = (f"partial run ({n_done} of {planned} episodes): "
+                           f"{REFERENCE}'s final level is not known yet")
+    elif n_done < FINAL_WINDOW:
+        level["reason"] = f"the run has {n_done} episodes, fewer than the final window ({FINAL_WINDOW})"
+    else:
+        x = res.returns[ref_rows, :n_done]
+        start_i = x[:, :START_EPISODES].mean(axis=1)
+        final_i = x[:, n_done - FINAL_WINDOW:].mean(axis=1)
+        s, f = float(start_i.mean()), float(final_i.mean())
+        d = final_i - start_i
+        hw = float(t975(d.size - 1) * d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else None
+        target = s + FRACTION * (f - s)
+        level.update(start=s, final=f, target=target, direction=int(np.sign(f - s)),
+                     improvement=dict(mean=float(d.mean()), ci95=hw, n=int(d.size)))
+        if hw is None or abs(float(d.mean())) <= hw:
+            level["reason"] = (f"{REFERENCE} did not measurably improve (final - start = "
+                               f"{float(d.mean()):+.3f} ± {hw if hw is None else round(hw, 3)})")
+        else:
+            level["defined"] = True
+            for i, name in enumerate(names):
+                rows_i = (set_idx == i) & ~div
+                if not rows_i.any():
+                    continue
+                xi = res.returns[rows_i, :n_done]
+                e = episodes_to_level(xi.mean(axis=0), target, level["direction"])
+                boot = _bootstrap_episodes(xi, target, level["direction"], n_boot, seed=i)
+                lo = np.percentile(boot, 2.5, method="lower")
+                hi = np.percentile(boot, 97.5, method="higher")
+                t90[name] = dict(episode=None if math.isinf(e) else int(e),
+                                 ci95=[None if math.isinf(lo) else int(lo),
+                                       None if math.isinf(hi) else int(hi)],
+                                 never_share=float(np.mean(np.isinf(boot))), n=int(rows_i.sum()))
+    figure, title = FIGURES[task]
+    report = dict(
+        task=task, figure=figure, title=title, source=source, episodes=planned,
+        paper_episodes=PAPER_EPISODES.get(task),
+        completed_episodes=n_done, partial=partial, action_sets=names,
+        n_included={n: int(((set_idx == i) & ~div).sum()) for i, n in enumerate(names)},
+        diverged=_diverged(res), early_windows=[w[0] for w in early],
+        late_windows=[w[0] for w in late], final_window=final_label, final_window_500=final_500,
+        windows=windows, level=level, episodes_to_90=t90, min_learners=min_learners,
+        definitions=DEFINITIONS, provenance=_provenance(result.info))
+    report["claims"] = [_judge(c, report) for c in CLAIMS[task]]
+    return report
+
+
+# ---------------------------------------------------------------------------------------------
+# Markdown
+
+
+def _cell(w: dict | None) -> str:
+    if w is None or w.get("mean") is None:
+        return "—"
+    if w.get("ci95") is None:
+        return f"{w['mean']:+.3f} (n = {w['n']})"
+    return f"{w['mean']:+.3f} ± {w['ci95']:.3f}"
+
+
+def format_report(report: dict, png: str | None = None) -> str:
+    """The report as Markdown: the figure, the table, the claims and the definitions."""
+    r = report
+    head = f"# {r['title']} ({r['figure']} of the paper): learning curves and the paper's claims"
+    status = (f"**partial: {r['completed_episodes']} of {r['episodes']} episodes** completed by "
+              f"every included learner" if r["partial"] else f"{r['episodes']} episodes, complete")
+    if r.get("paper_episodes") and r["episodes"] < r["paper_episodes"]:
+        status += f" (the paper's figure has {r['paper_episodes']} episodes)"
+    lines = [head, ""]
+    if r.get("source"):
+        lines.append(f"Result: `{r['source']}`. {status}.")
+    else:
+        lines.append(status + ".")
+    n = ", ".join(f"{k} {v}" for k, v in r["n_included"].items())
+    lines += ["", f"Learners included per action set: {n}."]
+    if r["diverged"]:
+        lines.append("Diverged and excluded: " + "; ".join(
+            f"{d['action_set']} seed {d['seed']} (episode {d['episode']})" for d in r["diverged"]) + ".")
+    else:
+        lines.append("No learner diverged.")
+    if png:
+        k = r.get("smoothing", 1)
+        lines += ["", f"![{r['figure']}]({png})", "",
+                  "Mean return per episode over the included learners per action set, shaded 95 % "
+                  "CI of the mean; " + (f"a centred moving average of {k} episodes (curve and band)"
+                                        if k > 1 else "no smoothing")
+                  + (f"; drawn where {'every included learner' if r['min_learners'] is None else 'at least %d learners' % r['min_learners']}"
+                     f" completed the episode" if r["partial"] else "") + "."]
+    labels = r["early_windows"] + r["late_windows"]
+    lines += ["", "## Mean return per episode over each window",
+              "", "Mean over learners of the learner's window mean ± 95 % CI half-width."]
+    if labels:
+        lines += ["", "| action set | n | " + " | ".join(labels) + " | episodes to 90 % [95 % CI] |",
+                  "|" + "---|" * (len(labels) + 3)]
+        for name in r["action_sets"]:
+            cells = [_cell(r["windows"].get(name, {}).get(k)) for k in labels]
+            t = r["episodes_to_90"].get(name)
+            lines.append(f"| {name} | {r['n_included'][name]} | " + " | ".join(cells)
+                         + f" | {_fmt_t(t) if t else '—'} |")
+    else:
+        lines += ["", f"No window yet: the completed part has {r['completed_episodes']} episodes "
+                      f"(the first window is episodes 1-100)."]
+    lv = r["level"]
+    lines += ["", "## Episodes to reach 90 % of DCOB's final level", ""]
+    if lv["defined"]:
+        lines.append(f"DCOB start S = {lv['start']:+.3f} (episodes 1-10), final level F = "
+                     f"{lv['final']:+.3f} (last 100), target T = S + 0.9 (F − S) = "
+                     f"{lv['target']:+.3f}. Episode at which the trailing 10-episode moving average "
+                     f"of the set's mean curve first reaches T, with a bootstrap 95 % CI over "
+                     f"learners ('never': some resamples do not reach it): see the table's last "
+                     f"column.")
+    else:
+        lines.append(f"Not defined: {lv['reason']}.")
+    lines += ["", "## The paper's claims", "",
+              "| claim (paper) | test | verdict |", "|---|---|---|"]
+    for c in r["claims"]:
+        lines.append(f"| {c['id']}: {c['paper']} | {c['test']} | **{c['verdict']}** |")
+    for c in r["claims"]:
+        lines += ["", f"**{c['id']}: {c['paper']}: {c['verdict']}.**"
+                  + (f" {c['reason'][0].upper()}{c['reason'][1:]}." if c["reason"] else "")]
+        lines += [f"- {e.strip()}" for e in c["evidence"]]
+    undecidable = [c["id"] for c in r["claims"] if c["verdict"] == NOT_YET]
+    if undecidable:
+        lines += ["", f"Cannot be judged yet: {', '.join(undecidable)}."]
+    lines += ["", "## Definitions", ""]
+    lines += [f"- **{k.replace('_', ' ').replace(' 90', ' 90 %')}**: {v}"
+              for k, v in r["definitions"].items()]
+    p = r["provenance"]
+    wt = p["wall_time"]
+    lines += ["", "## Run", "",
+              f"- card / device: {p.get('card')}; versions: "
+              + ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items() if k != "device_kind"),
+              f"- wall time: init {_s(wt.get('init_s'))}, compile {_s(wt.get('compile_s'))}, run "
+              f"{_s(wt.get('run_s'))} ({wt.get('chunks')} chunks"
+              + (f", resumed from chunk {wt['resumed_from_chunk']}" if wt.get("resumed_from_chunk")
+                 is not None else "") + ")",
+              f"- fingerprint {p.get('fingerprint')}; actions per set: "
+              + ", ".join(f"{k} {v}" for k, v in (p.get("num_actions") or {}).items()),
+              "- config:", "", "```json", json.dumps(p.get("config"), sort_keys=True), "```"]
+    return "\n".join(lines) + "\n"
+
+
+def _s(v) -> str:
+    return "?" if v is None else f"{v:.1f} s"
