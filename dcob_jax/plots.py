@@ -166,7 +166,7 @@ def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = Non
         handles.append(Patch(color="none"))
         labels.append(f"drawn where {need} completed the episode")
     runs = sorted({c.n for c in curves})
-    head = f"{title} (cf. {figure}): mean over {runs[0] if len(runs) == 1 else 'n'} runs"
+    head = f"{title} (cf. {figure}): mean over {runs[0] if len(runs) == 1 else f'{runs[0]}–{runs[-1]}'} runs"
     if done < planned:
         head += f" — partial: {done} of {planned} episodes"
     note = f"centred moving average of {smooth} episodes" if smooth > 1 else "no smoothing"

@@ -274,6 +274,8 @@ def _speed_measures(report: dict, a: str, b: str) -> list[tuple[str, int, str]]:
     c = _t90_cmp(ta, tb)
     if c is not None:
         out.append(("episodes to 90 %", c, f"episodes to 90 % {_fmt_t(ta)} vs {_fmt_t(tb)}"))
+    elif ta is not None and tb is not None:  # one never reaches DCOB's level: a final-level matter
+        out.append(("episodes to 90 %", None, f"episodes to 90 % {_fmt_t(ta)} vs {_fmt_t(tb)}"))
     return out
 
 
@@ -323,8 +325,10 @@ def _judge(claim: Claim, report: dict) -> dict:
     per_other = []
     for o in others:
         ms = _speed_measures(report, claim.subject, o)
-        words = {1: f"{claim.subject} clearly faster", -1: f"{o} clearly faster", 0: "CIs overlap"}
+        words = {1: f"{claim.subject} clearly faster", -1: f"{o} clearly faster", 0: "CIs overlap",
+                 None: "not used: a set that never reaches the level differs in final level"}
         evidence.append(f"vs {o}: " + "; ".join(f"{t} ({words[c]})" for _, c, t in ms))
+        ms = [(m, c, t) for m, c, t in ms if c is not None]
         if claim.kind == "slowest":
             ms = [(m, -c, t) for m, c, t in ms]
         per_other.append([c for _, c, _ in ms])
