@@ -135,7 +135,7 @@ def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = Non
         smooth = paper_smoothing(drawn)
     if isinstance(smooth, bool) or not isinstance(smooth, (int, np.integer)) or smooth < 1:
         raise ValueError(f"smooth: got {smooth!r}; expected a positive integer (1: no smoothing)")
-    fig, ax = plt.subplots(figsize=(7.5, 4.8), dpi=130)
+    fig, ax = plt.subplots(figsize=(9.5, 4.8), dpi=130)
     for i, c in enumerate(curves):
         style = _paper_style(c.name, i, len(curves))
         label = f"{c.name} (n = {c.n}" + (f"; {c.diverged} diverged, excluded" if c.diverged else "") + ")"
@@ -176,7 +176,8 @@ def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = Non
     ax.set_xlim(1, max(planned if done < planned else drawn, 2))
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.grid(alpha=0.3)
-    ax.legend(handles, labels, fontsize=8, loc="best", framealpha=0.9)
+    ax.legend(handles, labels, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              frameon=False)  # outside the axes: it never hides a curve
     fig.tight_layout()
     return fig
 
