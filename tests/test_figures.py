@@ -198,6 +198,24 @@ def test_the_3_episode_crawl_cannot_judge_anything_yet():
     assert "the paper's figure has 2000 episodes" in md and "nan" not in md.lower()
 
 
+def test_a_run_with_no_episode_yet_and_a_set_without_learners_reports_without_failing(tmp_path):
+    res = synth(dict(DCOB=(-40, -5, 300), GRID3=(-40, -15, 100)), 200)
+    res = res._replace(labels=dict(res.labels, set_names=["DCOB", "GRID3", "GRID5"]),
+                       completed=np.where(np.arange(20) == 4, 0, 200))  # a DCOB learner: none yet
+    report = plots.figure_report(res, task="crawl", out_dir=str(tmp_path), stem="fig6", n_boot=20)
+    assert report["partial"] and report["completed_episodes"] == 0
+    assert report["windows"]["GRID5"] == {} and report["n_included"]["GRID5"] == 0
+    assert set(verdicts(report).values()) == {"cannot be judged yet"}
+    json.dumps(report, allow_nan=False)
+
+
+def test_several_hyperparameter_settings_are_refused():
+    res = synth(CRAWL_AS_PAPER, 200)
+    res = res._replace(labels=dict(res.labels, hyper_index=np.arange(30) % 2))
+    with pytest.raises(ValueError, match="result: holds several hyperparameter settings"):
+        figures.paper_report(res, "crawl")
+
+
 def _script():
     spec = importlib.util.spec_from_file_location("paper_figure", ROOT / "scripts" / "paper_figure.py")
     mod = importlib.util.module_from_spec(spec)

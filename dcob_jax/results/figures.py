@@ -164,9 +164,10 @@ def figure_curves(result: RunResult, min_learners: int | None = None) -> list[Se
     set_idx = np.asarray(res.labels["set_index"])
     comp = np.asarray(res.completed)
     div = np.asarray(res.diverged, bool)
+    names = list(res.labels["set_names"])
     out = []
-    for s, c in enumerate(learning_curves(res)):
-        ok = (set_idx == s) & ~div
+    for c in learning_curves(res):  # the sets that have learners, in the run's order
+        ok = (set_idx == names.index(c.name)) & ~div
         done = np.sort(comp[ok])[::-1]  # learners' completed episodes, most first
         need = c.n if min_learners is None else min(max(1, min_learners), c.n)
         d = int(done[need - 1]) if c.n else 0
@@ -236,10 +237,7 @@ def _t90_cmp(a: dict, b: dict):
     when the measure does not apply (undefined, or one of them never reaches the target)."""
     if a is None or b is None or a["episode"] is None or b["episode"] is None:
         return None
-    lo_a, hi_a = a["ci95"]
-    lo_b, hi_b = b["ci95"]
-    hi_a = math.inf if hi_a is None else hi_a
-    hi_b = math.inf if hi_b is None else hi_b
+    lo_a, hi_a, lo_b, hi_b = (math.inf if v is None else v for v in a["ci95"] + b["ci95"])
     if hi_a < lo_b:
         return 1
     if hi_b < lo_a:
@@ -268,7 +266,7 @@ def _speed_measures(report: dict, a: str, b: str) -> list[tuple[str, int, str]]:
     """The speed comparisons of set a against set b that the run has: (measure, ±1/0, numbers)."""
     out = []
     for label in report["early_windows"]:
-        wa, wb = report["windows"][a][label], report["windows"][b][label]
+        wa, wb = report["windows"][a].get(label), report["windows"][b].get(label)
         out.append((label, _window_cmp(wa, wb), f"{label} {_fmt_w(wa)} vs {_fmt_w(wb)}"))
     ta, tb = report["episodes_to_90"].get(a), report["episodes_to_90"].get(b)
     c = _t90_cmp(ta, tb)
@@ -304,14 +302,14 @@ def _judge(claim: Claim, report: dict) -> dict:
         cmps = []
         extra = report["final_window_500"]
         for o in others:
-            wa, wb = report["windows"][claim.subject][label], report["windows"][o][label]
+            wa, wb = report["windows"][claim.subject].get(label), report["windows"][o].get(label)
             raw = _window_cmp(wa, wb)
             cmps.append(raw * sign)
             words = {1: f"{claim.subject} clearly above", -1: f"{claim.subject} clearly below",
                      0: "CIs overlap"}
             line = f"vs {o}: {label} {_fmt_w(wa)} vs {_fmt_w(wb)} ({words[raw]})"
             if extra is not None:
-                ea, eb = report["windows"][claim.subject][extra], report["windows"][o][extra]
+                ea, eb = report["windows"][claim.subject].get(extra), report["windows"][o].get(extra)
                 line += (f"; beside it, {extra} {_fmt_w(ea)} vs {_fmt_w(eb)} "
                          f"({words[_window_cmp(ea, eb)]})")
             evidence.append(line)
@@ -373,11 +371,9 @@ def _diverged(result: RunResult) -> list[dict]:
 def _provenance(info: dict) -> dict:
     meta = info.get("metadata", {})
     env = info.get("environment", {})
-    keep_env = {k: env[k] for k in ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy", "python",
-                                    "backend", "device_kind", "cpu_count") if k in env}
     return dict(config=meta.get("config"), task=meta.get("task"), bf=meta.get("bf"),
                 num_actions=dict(zip(meta.get("action_sets", []), meta.get("num_actions", []))),
-                versions=keep_env, card=env.get("device_kind"),
+                versions=env, card=env.get("device_kind"),
                 wall_time=dict(init_s=info.get("init_s"), compile_s=info.get("compile_s"),
                                run_s=info.get("run_s"), chunks=info.get("chunks"),
                                resumed_from_chunk=info.get("resumed_from_chunk")),
@@ -404,7 +400,8 @@ def paper_report(result: RunResult, task: str, *, min_learners: int | None = Non
         warnings.simplefilter("ignore", RuntimeWarning)
         rows = summarise(res, windows=early + late) if early + late else [
             dict(action_set=n) for n in names]
-    windows = {r["action_set"]: {k: v for k, v in r.items() if isinstance(v, dict)} for r in rows}
+    windows = {n: {} for n in names}  # a set without learners has no window
+    windows.update({r["action_set"]: {k: v for k, v in r.items() if isinstance(v, dict)} for r in rows})
     final_label = late[0][0] if late else None
     final_500 = late[1][0] if len(late) > 1 else None
 
@@ -544,7 +541,8 @@ def format_report(report: dict, png: str | None = None) -> str:
     wt = p["wall_time"]
     lines += ["", "## Run", "",
               f"- card / device: {p.get('card')}; versions: "
-              + ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items() if k != "device_kind"),
+              + ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items()
+                         if k not in ("device_kind", "devices", "host")),
               f"- wall time: init {_s(wt.get('init_s'))}, compile {_s(wt.get('compile_s'))}, run "
               f"{_s(wt.get('run_s'))} ({wt.get('chunks')} chunks"
               + (f", resumed from chunk {wt['resumed_from_chunk']}" if wt.get("resumed_from_chunk")
