@@ -77,6 +77,12 @@ def test_the_same_curve_for_every_set_decides_nothing_but_about_as_fast():
                  "crawl-2": "undecided", "crawl-3": "undecided", "crawl-4": "undecided"}
 
 
+def test_final_claims_of_a_run_shorter_than_the_papers_say_so():
+    report = figures.paper_report(synth(CRAWL_AS_PAPER, 1000), "crawl", n_boot=20)
+    c = {c["id"]: c for c in report["claims"]}["crawl-2"]
+    assert c["verdict"] == "holds" and "1000-episode run; the paper's figure has 2000" in c["reason"]
+
+
 def test_windows_are_those_of_the_completed_part():
     report = figures.paper_report(synth(CRAWL_AS_PAPER, 2000), "crawl", n_boot=50)
     assert report["early_windows"] == ["episodes 1-100", "episodes 1-500"]

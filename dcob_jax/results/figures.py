@@ -314,7 +314,10 @@ def _judge(claim: Claim, report: dict) -> dict:
                          f"({words[_window_cmp(ea, eb)]})")
             evidence.append(line)
         verdict = HOLDS if all(c == 1 for c in cmps) else FAILS if any(c == -1 for c in cmps) else UNDECIDED
-        return dict(res, verdict=verdict, evidence=evidence, reason="")
+        short = report.get("paper_episodes") and report["episodes"] < report["paper_episodes"]
+        return dict(res, verdict=verdict, evidence=evidence,
+                    reason=(f"judged at the end of a {report['episodes']}-episode run; the paper's "
+                            f"figure has {report['paper_episodes']} episodes" if short else ""))
     # speed claims
     if not report["early_windows"] and not report["episodes_to_90"]:
         return dict(res, verdict=NOT_YET, evidence=[],
@@ -492,12 +495,13 @@ def format_report(report: dict, png: str | None = None) -> str:
         lines.append("No learner diverged.")
     if png:
         k = r.get("smoothing", 1)
+        who = ("every included learner" if r["min_learners"] is None
+               else f"at least {r['min_learners']} learners")
         lines += ["", f"![{r['figure']}]({png})", "",
                   "Mean return per episode over the included learners per action set, shaded 95 % "
                   "CI of the mean; " + (f"a centred moving average of {k} episodes (curve and band)"
                                         if k > 1 else "no smoothing")
-                  + (f"; drawn where {'every included learner' if r['min_learners'] is None else 'at least %d learners' % r['min_learners']}"
-                     f" completed the episode" if r["partial"] else "") + "."]
+                  + (f"; drawn where {who} completed the episode" if r["partial"] else "") + "."]
     labels = r["early_windows"] + r["late_windows"]
     lines += ["", "## Mean return per episode over each window",
               "", "Mean over learners of the learner's window mean ± 95 % CI half-width."]
