@@ -42,7 +42,9 @@ class HumanoidConfig:
     # simulation (§6, §9): performance knobs are flags too, so their cost can be measured
     physics_dt: float = 0.0002
     substeps: int = 25  # physics steps per 5-ms control tick
-    self_collision: str = "all"  # 'all' | 'none' (floor contacts only)
+    # 'all' (spec §6.2: every non-adjacent pair) | 'pairs' (explicit list, model.SELF_PAIRS) |
+    # 'none' (floor contacts only)
+    self_collision: str = "all"
     solver: str = "newton"  # 'newton' | 'cg'
     solver_iterations: int = 10
     ls_iterations: int = 10
@@ -70,7 +72,7 @@ class HumanoidConfig:
         check_int("grid_steps", self.grid_steps, 1, 10000)
         check_range("physics_dt", self.physics_dt, 0.0, 0.01, lo_open=True)
         check_int("substeps", self.substeps, 1, 1000)
-        check_choice("self_collision", self.self_collision, ("all", "none"))
+        check_choice("self_collision", self.self_collision, ("all", "pairs", "none"))
         check_choice("solver", self.solver, ("newton", "cg"))
         check_int("solver_iterations", self.solver_iterations, 1, 1000)
         check_int("ls_iterations", self.ls_iterations, 1, 1000)

@@ -50,6 +50,7 @@ JOINT_NAMES = (
     "J12_r_hip_roll", "J13_r_hip_pitch", "J14_r_knee", "J15_r_ankle_pitch", "J16_r_ankle_roll",
 )
 ACTUATOR_NAMES = tuple("A" + n[1:] for n in JOINT_NAMES)
+GEOM_NAMES = tuple("G" + n[1:] for n in BODY_NAMES)  # geom Gk belongs to link Lk
 ROOT_JOINT = "root"
 FLOOR_GEOM = "floor"
 
@@ -116,16 +117,64 @@ class Physics(NamedTuple):
     idx: Indices
 
 
-def load_model(cfg: HumanoidConfig) -> mujoco.MjModel:
-    """Compile ``humanoid.xml`` and apply the configuration's physics flags (§5, §6.2).
+# The self-collision pairs of ``self_collision='pairs'``: the robot–robot geom pairs that came
+# within SURVEY_MARGIN of touching in the contact survey (scripts/contact_pair_survey.py: falls,
+# random 5-DoF motion, grid 'free' and the skyai preset, all-pairs model with inactive contacts
+# reported out to 1 cm). Every robot geom also gets its pair with the floor.
+SELF_PAIRS = (
+    ("G10_l_shank", "G12_l_foot"), ("G15_r_shank", "G17_r_foot"),
+    ("G9_l_thigh", "G12_l_foot"), ("G14_r_thigh", "G17_r_foot"),
+    ("G8_l_hip", "G12_l_foot"), ("G13_r_hip", "G17_r_foot"),
+    ("G11_l_ankle", "G16_r_ankle"),
+    ("G0_torso", "G12_l_foot"), ("G0_torso", "G17_r_foot"),
+)
+SELF_COLLISION = ("all", "pairs", "none")
+SOLIMP_DEFAULT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp (spec §6.2)
 
-    kp, kd, torque_limit → every actuator (gain kp, bias (0, −kp, −kd), force range ±limit);
+
+def model_xml(self_collision: str = "all", *, damping_bank: bool = False) -> str:
+    """The MJCF text of the robot for a contact model and actuation (§5, §6.2).
+
+    self_collision: 'all' — the shipped XML, every non-adjacent pair collides (MuJoCo's dynamic
+    contype/conaffinity pairs, the spec's model); 'pairs' — dynamic collision off, an explicit
+    ``<contact><pair>`` list of every robot geom against the floor plus :data:`SELF_PAIRS`;
+    'none' — the floor pairs only. damping_bank adds, per joint, a general actuator ``Vk_*``
+    whose force is +K_d·q̇ (its gains are set by :func:`load_model`): with joint damping K_d it
+    makes C MuJoCo integrate the paper PD as MJX-JAX does (:func:`dcob_jax.humanoid.native`).
+    """
+    if self_collision not in SELF_COLLISION:
+        raise ValueError(f"self_collision: {self_collision!r}; allowed are {SELF_COLLISION}")
+    xml = XML_PATH.read_text()
+    if self_collision != "all":
+        robot = [g for g in GEOM_NAMES]
+        pairs = [(FLOOR_GEOM, g) for g in robot]
+        if self_collision == "pairs":
+            pairs += list(SELF_PAIRS)
+        lines = "\n".join(f'    <pair geom1="{a}" geom2="{b}"/>' for a, b in pairs)
+        xml = xml.replace('contype="1" conaffinity="1"', 'contype="0" conaffinity="0"')
+        xml = xml.replace("  <actuator>", f"  <contact>\n{lines}\n  </contact>\n\n  <actuator>")
+    if damping_bank:
+        bank = "\n".join(f'    <general name="V{a[1:]}" joint="{j}"/>'
+                          for a, j in zip(ACTUATOR_NAMES, JOINT_NAMES))
+        xml = xml.replace("  </actuator>", f"{bank}\n  </actuator>")
+    return xml
+
+
+def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
+               xml: str | None = None) -> mujoco.MjModel:
+    """Compile the robot's XML for ``cfg`` and apply the configuration's physics flags (§5, §6.2).
+
+    kp, kd, torque_limit → every actuator Ak (gain kp, bias (0, −kp, −kd), force range ±limit);
     pd_integration → integrator (implicit: ``implicitfast``, explicit: ``Euler``); physics_dt,
     solver, solver_iterations, ls_iterations → options; friction (sliding) and
-    contact_timeconst (solref[0]) → every geom; self_collision 'none' keeps only the floor pairs
-    (robot geoms get conaffinity 0, so robot–robot masks vanish and robot–floor masks stay).
+    contact_timeconst (solref[0]) → every geom and every explicit pair; self_collision selects
+    the contact model of :func:`model_xml`. damping_bank: the C-engine formulation of
+    :mod:`dcob_jax.humanoid.native` (adds the Vk actuators; the caller sets the integrator);
+    xml replaces the text of :func:`model_xml` (the native model adds sensors to it).
     """
-    m = mujoco.MjModel.from_xml_path(str(XML_PATH))
+    if xml is None:
+        xml = model_xml(cfg.self_collision, damping_bank=damping_bank)
+    m = mujoco.MjModel.from_xml_string(xml)
     m.opt.timestep = cfg.physics_dt
     m.opt.gravity[:] = (0.0, 0.0, -9.8)
     m.opt.integrator = (mujoco.mjtIntegrator.mjINT_IMPLICITFAST if cfg.pd_integration == "implicit"
@@ -135,21 +184,34 @@ def load_model(cfg: HumanoidConfig) -> mujoco.MjModel:
     m.opt.iterations = cfg.solver_iterations
     m.opt.ls_iterations = cfg.ls_iterations
     m.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-    m.actuator_gainprm[:, 0] = cfg.kp
-    m.actuator_biasprm[:, 0] = 0.0
-    m.actuator_biasprm[:, 1] = -cfg.kp
-    m.actuator_biasprm[:, 2] = -cfg.kd
-    m.actuator_forcelimited[:] = 1
-    m.actuator_forcerange[:] = (-cfg.torque_limit, cfg.torque_limit)
+    pd = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
+    m.actuator_gainprm[pd, 0] = cfg.kp
+    m.actuator_biasprm[pd, 0] = 0.0
+    m.actuator_biasprm[pd, 1] = -cfg.kp
+    m.actuator_biasprm[pd, 2] = -cfg.kd
+    m.actuator_forcelimited[pd] = 1
+    m.actuator_forcerange[pd] = (-cfg.torque_limit, cfg.torque_limit)
     m.actuator_ctrllimited[:] = 0
+    if damping_bank:
+        bank = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "V" + n[1:])
+                         for n in ACTUATOR_NAMES])
+        m.actuator_gaintype[bank] = mujoco.mjtGain.mjGAIN_FIXED
+        m.actuator_biastype[bank] = mujoco.mjtBias.mjBIAS_AFFINE
+        m.actuator_gainprm[bank] = 0.0
+        m.actuator_biasprm[bank] = 0.0
+        m.actuator_biasprm[bank, 2] = cfg.kd  # force = +K_d·q̇, no limit
+        m.actuator_forcelimited[bank] = 0
     m.geom_friction[:, 0] = cfg.friction
     m.geom_solref[:, 0] = cfg.contact_timeconst
-    if cfg.self_collision == "none":
-        floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
-        robot = np.arange(m.ngeom) != floor
-        m.geom_conaffinity[robot] = 0
-        m.geom_contype[:] = 1
-        m.geom_conaffinity[floor] = 1
+    if m.npair:
+        # the values MuJoCo's mixing rules give a dynamic contact between two robot geoms
+        f = m.geom_friction[0]
+        m.pair_friction[:] = (cfg.friction, cfg.friction, f[1], f[2], f[2])
+        m.pair_solref[:] = (cfg.contact_timeconst, 1.0)
+        m.pair_solimp[:] = SOLIMP_DEFAULT
+        m.pair_dim[:] = 3
+        m.pair_margin[:] = 0.0
+        m.pair_gap[:] = 0.0
     return m
 
 
@@ -172,32 +234,38 @@ def contact_slot_geoms(mx: mjx.Model) -> np.ndarray:
     return np.asarray(geom)
 
 
-def make_indices(m: mujoco.MjModel, slot_geoms: np.ndarray) -> Indices:
-    """Resolve the names of :data:`BODY_NAMES`, :data:`JOINT_NAMES`, … to index arrays."""
+def make_indices(m: mujoco.MjModel, slot_geoms: np.ndarray | None) -> Indices:
+    """Resolve the names of :data:`BODY_NAMES`, :data:`JOINT_NAMES`, … to index arrays
+    (slot_geoms: :func:`contact_slot_geoms`, or None where no MJX slots exist: the native
+    backend, whose floor_slots are then a placeholder)."""
     jnt = np.array([_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES])
     body = np.array([_id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in BODY_NAMES])
     act = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
     root = _id(m, mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
     floor = _id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
-    if m.nu != NUM_JOINTS or sorted(act) != list(range(m.nu)):
-        raise ValueError("humanoid.xml: expected exactly one actuator per joint")
+    if sorted(act) != list(range(NUM_JOINTS)):
+        raise ValueError("humanoid.xml: expected the actuators A0…A16 first, one per joint")
     if np.any(m.actuator_trnid[act, 0] != jnt):
         raise ValueError("humanoid.xml: actuator Ak must drive joint Jk")
-    act_joint = np.empty(m.nu, np.int64)
+    act_joint = np.empty(NUM_JOINTS, np.int64)
     act_joint[act] = np.arange(NUM_JOINTS)  # actuator act[k] drives Jk
 
     # floor contact slots of each touch body: slots whose pair is (floor, a geom of that body)
-    slot_geoms = np.asarray(slot_geoms)
-    is_floor = (slot_geoms == floor).any(axis=1)
-    other = np.where(slot_geoms[:, 0] == floor, slot_geoms[:, 1], slot_geoms[:, 0])
-    slots = []
-    for link in TOUCH_LINKS:
-        s = np.nonzero(is_floor & (m.geom_bodyid[other] == body[link]))[0]
-        if s.size == 0:
-            raise ValueError(f"no floor contact slot for {BODY_NAMES[link]}")
-        slots.append(s)
-    width = max(s.size for s in slots)
-    floor_slots = np.stack([np.concatenate([s, np.full(width - s.size, s[0])]) for s in slots])
+    if slot_geoms is None:  # the native backend reads floor distances from sensors
+        floor_slots = np.zeros((len(TOUCH_LINKS), 1), np.int64)
+    else:
+        slot_geoms = np.asarray(slot_geoms)
+        is_floor = (slot_geoms == floor).any(axis=1)
+        other = np.where(slot_geoms[:, 0] == floor, slot_geoms[:, 1], slot_geoms[:, 0])
+        slots = []
+        for link in TOUCH_LINKS:
+            s = np.nonzero(is_floor & (m.geom_bodyid[other] == body[link]))[0]
+            if s.size == 0:
+                raise ValueError(f"no floor contact slot for {BODY_NAMES[link]}")
+            slots.append(s)
+        width = max(s.size for s in slots)
+        floor_slots = np.stack([np.concatenate([s, np.full(width - s.size, s[0])])
+                                for s in slots])
 
     head, torso, neck = body[1], body[0], jnt[0]
     if m.body_parentid[head] != torso or m.body_jntnum[head] != 1 or m.body_jntadr[head] != neck:
