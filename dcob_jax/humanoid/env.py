@@ -1,4 +1,4 @@
-"""The crawling and jumping tasks of paper section VI on MJX (`humanoid.md` §7–§10).
+"""The crawling and jumping tasks of paper section VI on MJX or native MuJoCo (`humanoid.md` §7–§10).
 
 One task step is one 5-ms control tick: the tick's 17 PD targets are set from the 5-D command,
 then ``cfg.substeps`` (25) physics steps of ``cfg.physics_dt`` (0.2 ms) run inside one
@@ -19,10 +19,20 @@ Where each quantity comes from (chosen once, for both presets and both tasks):
 Time is the integer physics-step counter ``k`` of the episode (t = k·δt); it is never accumulated
 in floating point.
 
-Command modes (the action's ``mode``, see :func:`dcob_jax.humanoid.model.control_targets`):
+Command modes (``ActionPlan.mode``, from the plan's ``free_uncontrolled`` and ``own_reference``
+flags; see :func:`dcob_jax.humanoid.model.control_targets`):
 0 = the 7 uncontrolled joints hold target 0 (DCOB; grid 'hold_zero'); 1 = they get their current
 angle (grid 'free'). Bit 1 (value 2) additionally re-references every driven joint to its own
 current angle (the original's per-tick grid command, §11.2).
+
+The task's arithmetic is a set of module-level pure functions of one world and one physics step
+(:func:`contact_flags`, :func:`filter_step`, :func:`fall_penalty`, :func:`step_cost`,
+:func:`crawl_reward`, :func:`jump_reward`, :func:`stationary`, :func:`crawl_end`,
+:func:`jump_end`, :func:`diverged`), composed by :func:`after_physics_step`, which both physics
+backends call with what the step produced (post-step qpos and qvel, the touch bodies' floor
+distances and the PD forces of the step's forward pass): ``backend='mjx'`` (MJX-JAX, one
+``mjx.step`` per scan iteration) and ``backend='native'`` (C MuJoCo over the whole batch in one
+host call per tick, :mod:`dcob_jax.humanoid.native`).
 
 Divergence: a world whose qpos/qvel become non-finite or whose max |qvel| exceeds
 :data:`QVEL_LIMIT` raises ``diverged`` (and keeps raising it: the flag is latched in the state).
@@ -136,13 +146,41 @@ class HumanoidState(NamedTuple):
 
 
 def table_mode(spec) -> int:
-    """The command mode of a table action set (a GridSet): bit 0 (MODE_FREE) when its
-    uncontrolled joints are free, bit 1 (MODE_OWN_REFERENCE) when it is re-referenced every tick,
-    so that each driven joint, the mirrored ones included, adds Δq to its own angle (§11.2)."""
+    """Deprecated, ignored by action_sets.build_action_sets, which now sets the plan's
+    ``free_uncontrolled`` / ``own_reference`` from the GridSet itself; kept only while
+    experiments.py still passes it as ``table_mode_of``. The code it returns is the one
+    ``ActionPlan.mode`` hands to :func:`step`: bit 0 (MODE_FREE) free uncontrolled joints,
+    bit 1 (MODE_OWN_REFERENCE) each driven joint re-referenced to its own angle (§11.2)."""
     mode = MODE_FREE if getattr(spec, "uncontrolled", "hold_zero") == "free" else MODE_HOLD_ZERO
     if getattr(spec, "reference", "fixed") == "per_tick":
         mode |= MODE_OWN_REFERENCE
     return mode
+
+
+class NativeData(NamedTuple):
+    """The physics state of one world on the native backend.
+
+    bits: (2·nstate,) uint32, the exact float64 FULLPHYSICS vector of the C model (the whole
+          state: warm start is disabled there); qpos, qvel: its post-step values in the task's
+          dtype, for observe and the targets.
+    """
+
+    bits: jnp.ndarray
+    qpos: jnp.ndarray
+    qvel: jnp.ndarray
+
+
+class StepCarry(NamedTuple):
+    """The bookkeeping carried across the physics steps of one tick (one world)."""
+
+    filt: jnp.ndarray  # (4, 2) contact-filter states
+    k: jnp.ndarray  # int32 physics steps since the episode start
+    r_acc: jnp.ndarray  # the tick's reward so far
+    fall_paid: jnp.ndarray  # bool, eq. 40's latch
+    is_jumped: jnp.ndarray  # bool
+    bad: jnp.ndarray  # bool, diverged (latched)
+    term: jnp.ndarray  # bool, a terminal event in this tick
+    trunc: jnp.ndarray  # bool, the time limit in this tick
 
 
 def time_limit_physics_steps(cfg: HumanoidConfig) -> int:
@@ -150,23 +188,152 @@ def time_limit_physics_steps(cfg: HumanoidConfig) -> int:
     return int(round(cfg.time_limit_s / cfg.physics_dt))
 
 
-def make_task(cfg: HumanoidConfig, phys: hm.Physics | None = None) -> Task:
+# ----- the task's arithmetic, one world, one physics step -------------------------------------
+
+
+def contact_flags(floor_dist):
+    """Raw ground-contact flags c_b(k) of §7.1: (4,) floor distances of L0, L1, L12, L17 (the
+    minimum over the body's floor contacts of the step's forward pass) → (4,) in {0, 1},
+    1 where the distance is ≤ ε_touch = 10⁻⁶ m (so exact touching, 2.4·10⁻¹⁷ m, counts)."""
+    return (floor_dist <= hm.TOUCH_EPS).astype(floor_dist.dtype)
+
+
+def filter_step(filt, raw, first, a, unit_init):
+    """The contact filter at one physics step (§7.2–7.3): filt (4, 2), raw (4,).
+
+    At the episode's first step (``first``) the state becomes raw·unit_init (the 1000-update
+    initialisation, exact by linearity); otherwise one update of :func:`contact_filter_update`.
+    """
+    return jnp.where(first, raw[:, None] * jnp.asarray(unit_init, filt.dtype),
+                     contact_filter_update(filt, raw, a))
+
+
+def fall_penalty(fallen, fall_paid):
+    """r_fd of eq. 40 and the new latch: −4 (returned as 4.0, a cost) at the first step of the
+    action at which the torso or head touches, 0 otherwise (§10.2)."""
+    return jnp.where(fallen & ~fall_paid, FALL_PENALTY, 0.0), fall_paid | fallen
+
+
+def step_cost(u, act5, dt: float, form: str):
+    """r_sc, eq. 39, from the step's PD forces u (17,): ``paper`` 0.1·‖u₅‖·δt over the five
+    controlled joints (indices act5); ``skyai`` 0.1·‖u₁₇‖·δt² (the original's form)."""
+    if form == "paper":
+        return STEP_COST_GAIN * jnp.sqrt(jnp.sum(jnp.square(u[act5]))) * dt
+    return STEP_COST_GAIN * jnp.sqrt(jnp.sum(jnp.square(u))) * dt * dt
+
+
+def crawl_reward(c0x_dot, lateral, r_sc, r_fd):
+    """The crawl's per-step reward, eqs. 36–40: 0.01·ċ0x − 0.1·lateral² − r_sc − r_fd, with
+    lateral = c0y (``position``, eq. 38) or ċ0y (``velocity``), torso quantities post-step."""
+    return CRAWL_SPEED_GAIN * c0x_dot - CRAWL_LATERAL_GAIN * jnp.square(lateral) - r_sc - r_fd
+
+
+def jump_reward(c1z, c1z_dot, c1z0, feet_touch, r_sc, r_fd, dt: float):
+    """The jump's per-step reward, eqs. 41–42, and r_jp: r = r_jp − r_sc − r_fd with
+    r_jp = 100·c1z·δt unless "not jumping": a foot touches, ċ1z < 0 or c1z < 0.75·c1z(0)."""
+    not_jumping = feet_touch | (c1z_dot < 0.0) | (c1z < JUMP_HEIGHT_FRACTION * c1z0)
+    r_jp = jnp.where(not_jumping, 0.0, JUMP_GAIN * c1z * dt)
+    return r_jp - r_sc - r_fd, r_jp
+
+
+def stationary(v, test: str):
+    """The jump's stationary test over the 11 velocities v = x[10..20] (§10.4): ``abs_all``
+    max_i |v_i| < 1; ``signed_max`` |max_i v_i| < 1 (the original's test)."""
+    if test == "abs_all":
+        return jnp.max(jnp.abs(v)) < STATIONARY_LIMIT
+    return jnp.abs(jnp.max(v)) < STATIONARY_LIMIT
+
+
+def crawl_end(ret, cutoff: float):
+    """The crawl's terminal event (§10.3): the episode's return so far, this step included,
+    is ≤ the cutoff (−40)."""
+    return ret <= cutoff
+
+
+def jump_end(fallen, touch_l, touch_r, is_jumped, still):
+    """The jump's terminal events (§10.4): fallen, or landed (both feet touching after a jump,
+    and stationary)."""
+    return fallen | (touch_l & touch_r & is_jumped & still)
+
+
+def time_limit_reached(k, limit_k: int):
+    """The truncation (§10.3, §10.4): the physics-step counter reached the time limit."""
+    return k >= limit_k
+
+
+def diverged(qpos, qvel):
+    """A numerical blow-up of the world: max |q̇| > QVEL_LIMIT or a non-finite qpos/qvel
+    (a NaN fails the comparison; an inf or NaN in qpos makes its sum non-finite)."""
+    return ~((jnp.max(jnp.abs(qvel)) <= QVEL_LIMIT) & jnp.isfinite(jnp.sum(qpos)))
+
+
+def after_physics_step(cfg: HumanoidConfig, idx: hm.Indices, c: StepCarry, c1z0, ret0,
+                       qpos, qvel, floor_dist, u) -> StepCarry:
+    """Everything the task does after one physics step (§10.6 step 3), for either backend.
+
+    qpos, qvel: post-step; floor_dist (4,) and u (17,): from the step's forward pass (pre-step
+    positions). Flags and filter, the step's reward into the tick's sum, end-event flags.
+    ret0 is the episode's return before this tick (for the crawl cutoff).
+    """
+    dtype = qpos.dtype
+    dt = cfg.physics_dt
+    r0, dr0 = idx.root_qpos, idx.root_dof
+    raw = contact_flags(floor_dist.astype(dtype))
+    filt = filter_step(c.filt, raw, c.k == 0, contact_filter_coefficient(dt),
+                       contact_filter_unit_init(dt))
+    touch = touching(filt)
+    fallen = touch[hm.TORSO] | touch[hm.HEAD]
+    r_fd, fall_paid = fall_penalty(fallen, c.fall_paid)
+    r_sc = step_cost(u, jnp.asarray(idx.act5), dt, cfg.step_cost)
+    is_jumped = c.is_jumped
+    if cfg.task == "jump":
+        c1, c1_dot = hm.head_com(idx, qpos, qvel)
+        r, r_jp = jump_reward(c1[2], c1_dot[2], c1z0, touch[hm.L_FOOT] | touch[hm.R_FOOT],
+                              r_sc, r_fd, dt)
+        is_jumped = is_jumped | (r_jp > 0.0)
+        quat = qpos[r0 + 3:r0 + 7]
+        v = jnp.concatenate([qvel[dr0:dr0 + 3],
+                             hm.world_angular_velocity(quat, qvel[dr0 + 3:dr0 + 6]),
+                             qvel[idx.q5_dof]])
+        event = jump_end(fallen, touch[hm.L_FOOT], touch[hm.R_FOOT], is_jumped,
+                         stationary(v, cfg.stationary_test))
+    else:
+        lateral = qpos[r0 + 1] if cfg.crawl_lateral == "position" else qvel[dr0 + 1]
+        r = crawl_reward(qvel[dr0], lateral, r_sc, r_fd)
+        event = None  # the return cutoff needs the running sum below
+    # divergence: its rewards and events are void
+    bad = c.bad | diverged(qpos, qvel)
+    r = jnp.where(bad, jnp.zeros((), dtype), r.astype(dtype))
+    r_acc = c.r_acc + r
+    if event is None:
+        event = crawl_end(ret0 + r_acc, cfg.crawl_return_cutoff)
+    k = c.k + 1
+    return StepCarry(filt=filt, k=k, r_acc=r_acc, fall_paid=fall_paid, is_jumped=is_jumped,
+                     bad=bad, term=c.term | (event & ~bad),
+                     trunc=c.trunc | time_limit_reached(k, time_limit_physics_steps(cfg)))
+
+
+BACKENDS = ("mjx", "native")
+
+
+def make_task(cfg: HumanoidConfig, phys: hm.Physics | None = None, *, backend: str = "mjx",
+              threads: int = 1) -> Task:
     """The crawl or jump task (``cfg.task``) of one world for the runner (eqs. 36–42).
 
-    ``phys`` (from :func:`dcob_jax.humanoid.model.make_physics`) may be passed to share one
-    compiled model between tasks; it must come from the same physics flags.
+    backend: ``'mjx'`` — MJX-JAX (``phys`` from :func:`dcob_jax.humanoid.model.make_physics`
+    may be passed to share one compiled model; it must come from the same physics flags);
+    ``'native'`` — C MuJoCo in the shared formulation, ``threads`` CPU threads for the batch
+    (:mod:`dcob_jax.humanoid.native`; ``phys`` is ignored). Both give the same Task and run
+    the same task arithmetic (:func:`after_physics_step`).
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: {backend!r}; allowed are {BACKENDS}")
+    if backend == "native":
+        return _make_native_task(cfg, threads)
     if phys is None:
         phys = hm.make_physics(cfg)
     mx, idx = phys.mjx_model, phys.idx
-    dt = cfg.physics_dt
-    a_filter = contact_filter_coefficient(dt)
-    unit_init = contact_filter_unit_init(dt)
-    limit_k = time_limit_physics_steps(cfg)
-    is_jump = cfg.task == "jump"
     floor_slots = jnp.asarray(idx.floor_slots)
-    act5 = jnp.asarray(idx.act5)
-    r0, dr0 = idx.root_qpos, idx.root_dof
     qadr = jnp.asarray(idx.qpos_adr)
     act_joint = jnp.asarray(idx.act_joint)
     # the standing pose as NumPy: reset and the divergence restart embed it as constants, and
@@ -176,6 +343,62 @@ def make_task(cfg: HumanoidConfig, phys: hm.Physics | None = None) -> Task:
     def initial_data():
         return jax.tree.map(jnp.asarray, data0)
 
+    def step(state: HumanoidState, ref, mode):
+        """One 5-ms tick under the 5-D command ref and command mode (§9, §10.6 steps 2–3)."""
+        # a diverged world restarts its physics from the standing pose (it stays flagged)
+        data = jax.tree.map(lambda a, b: jnp.where(state.diverged, a, b),
+                            initial_data(), state.data)
+        dtype = data.qpos.dtype
+        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), mode)
+        data = data.replace(ctrl=target[act_joint])
+
+        def physics_step(carry, _):
+            d, c = carry
+            # (the cast keeps the carry's dtypes if x64 was switched on after construction)
+            d = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(mx, d), d)
+            dist = jnp.min(d._impl.contact.dist[floor_slots], axis=1)
+            c = after_physics_step(cfg, idx, c, state.c1z0, state.ret, d.qpos, d.qvel, dist,
+                                   d.actuator_force[:hm.NUM_JOINTS])
+            return (d, c), None
+
+        (data, c), _ = jax.lax.scan(physics_step, (data, _tick_carry(state, dtype)), None,
+                                    length=cfg.substeps)
+        return _end_tick(state, data, c)
+
+    info = _info(cfg, "mjx", num_contact_slots=int(data0._impl.contact.dist.shape[0]),
+                 impl="jax")
+    return _task(cfg, idx, initial_data, step, info)
+
+
+def _tick_carry(state: HumanoidState, dtype) -> StepCarry:
+    false = jnp.zeros((), bool)
+    return StepCarry(filt=state.filt, k=state.k, r_acc=jnp.zeros((), dtype),
+                     fall_paid=state.fall_paid, is_jumped=state.is_jumped, bad=state.diverged,
+                     term=false, trunc=false)
+
+
+def _end_tick(state: HumanoidState, data, c: StepCarry):
+    new = HumanoidState(data=data, filt=c.filt, k=c.k, ret=state.ret + c.r_acc,
+                        fall_paid=c.fall_paid, is_jumped=c.is_jumped, c1z0=state.c1z0,
+                        diverged=c.bad)
+    return new, StepOut(reward=c.r_acc, terminal=c.term, truncated=c.trunc, diverged=c.bad)
+
+
+def _info(cfg: HumanoidConfig, backend: str, **extra) -> dict:
+    return dict(
+        preset=cfg.preset, task=cfg.task, torque_limit=cfg.torque_limit, kp=cfg.kp, kd=cfg.kd,
+        pd_integration=cfg.pd_integration, step_cost=cfg.step_cost,
+        crawl_lateral=cfg.crawl_lateral, stationary_test=cfg.stationary_test,
+        time_limit_s=cfg.time_limit_s, physics_dt=cfg.physics_dt, substeps=cfg.substeps,
+        self_collision=cfg.self_collision, solver=cfg.solver,
+        solver_iterations=cfg.solver_iterations, ls_iterations=cfg.ls_iterations,
+        friction=cfg.friction, contact_timeconst=cfg.contact_timeconst,
+        head_quantities="post-step kinematics (model.head_com)",
+        contacts_and_torques="the physics step's own forward pass (pre-step positions)",
+        backend=backend, **extra)
+
+
+def _task(cfg: HumanoidConfig, idx: hm.Indices, initial_data, step, info) -> Task:
     def reset(key=None) -> HumanoidState:
         """The standing pose at rest (§3.5); c1z(0) is read from its kinematics."""
         del key
@@ -196,105 +419,71 @@ def make_task(cfg: HumanoidConfig, phys: hm.Physics | None = None) -> Task:
         """Reset the once-per-action latch of the falling penalty (eq. 40's max over [t_n, t])."""
         return state._replace(fall_paid=jnp.zeros((), bool))
 
-    def step_cost(u):
-        """r_sc, eq. 39: paper 0.1·‖u₅‖·δt; skyai 0.1·‖u₁₇‖·δt² (the original's form)."""
-        if cfg.step_cost == "paper":
-            return STEP_COST_GAIN * jnp.sqrt(jnp.sum(jnp.square(u[act5]))) * dt
-        return STEP_COST_GAIN * jnp.sqrt(jnp.sum(jnp.square(u))) * dt * dt
-
-    def stationary(v):
-        """The jump's stationary test over v = x[10..20] (§10.4)."""
-        if cfg.stationary_test == "abs_all":
-            return jnp.max(jnp.abs(v)) < STATIONARY_LIMIT
-        return jnp.abs(jnp.max(v)) < STATIONARY_LIMIT
-
-    def step(state: HumanoidState, ref, mode):
-        """One 5-ms tick under the 5-D command ref and command mode (§9, §10.6 steps 2–3)."""
-        # a diverged world restarts its physics from the standing pose (it stays flagged)
-        data = jax.tree.map(lambda a, b: jnp.where(state.diverged, a, b),
-                            initial_data(), state.data)
-        dtype = data.qpos.dtype
-        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), mode)
-        data = data.replace(ctrl=target[act_joint])
-
-        def physics_step(carry, _):
-            d, filt, k, r_acc, fall_paid, is_jumped, bad, term, trunc = carry
-            # (the cast keeps the carry's dtypes if x64 was switched on after construction)
-            d = jax.tree.map(lambda new, old: new.astype(old.dtype), mjx.step(mx, d), d)
-            qpos, qvel = d.qpos, d.qvel
-
-            # contact flags from this step's forward pass, then the filter (§7)
-            dist = jnp.min(d._impl.contact.dist[floor_slots], axis=1)
-            raw = (dist <= hm.TOUCH_EPS).astype(dtype)
-            filt = jnp.where(k == 0, raw[:, None] * jnp.asarray(unit_init, dtype),
-                             contact_filter_update(filt, raw, a_filter))
-            touch = touching(filt)
-
-            # falling penalty, once per action (eq. 40) and the step cost (eq. 39)
-            fallen = touch[hm.TORSO] | touch[hm.HEAD]
-            r_fd = jnp.where(fallen & ~fall_paid, FALL_PENALTY, 0.0)
-            fall_paid = fall_paid | fallen
-            r_sc = step_cost(d.actuator_force)
-
-            if is_jump:
-                # eqs. 41–42 with post-step head quantities
-                c1, c1_dot = hm.head_com(idx, qpos, qvel)
-                feet = touch[hm.L_FOOT] | touch[hm.R_FOOT]
-                not_jumping = (feet | (c1_dot[2] < 0.0)
-                               | (c1[2] < JUMP_HEIGHT_FRACTION * state.c1z0))
-                r_jp = jnp.where(not_jumping, 0.0, JUMP_GAIN * c1[2] * dt)
-                is_jumped = is_jumped | (r_jp > 0.0)
-                r = r_jp - r_sc - r_fd
-                quat = qpos[r0 + 3:r0 + 7]
-                v = jnp.concatenate([qvel[dr0:dr0 + 3],
-                                     hm.world_angular_velocity(quat, qvel[dr0 + 3:dr0 + 6]),
-                                     qvel[idx.q5_dof]])
-                landed = touch[hm.L_FOOT] & touch[hm.R_FOOT] & is_jumped & stationary(v)
-                event = fallen | landed
-            else:
-                # eqs. 36–40: forward speed, lateral term, step cost, falling penalty
-                lateral = qpos[r0 + 1] if cfg.crawl_lateral == "position" else qvel[dr0 + 1]
-                r = (CRAWL_SPEED_GAIN * qvel[dr0] - CRAWL_LATERAL_GAIN * jnp.square(lateral)
-                     - r_sc - r_fd)
-                event = None  # the return cutoff needs the running sum below
-
-            # divergence: NaN/inf or runaway velocities; its rewards and events are void
-            # (a NaN fails the comparison; an inf or NaN in qpos makes its sum non-finite)
-            bad = bad | ~((jnp.max(jnp.abs(qvel)) <= QVEL_LIMIT) & jnp.isfinite(jnp.sum(qpos)))
-            r = jnp.where(bad, jnp.zeros((), dtype), r.astype(dtype))
-            r_acc = r_acc + r
-            if event is None:
-                event = state.ret + r_acc <= cfg.crawl_return_cutoff
-            k = k + 1
-            term = term | (event & ~bad)
-            trunc = trunc | (k >= limit_k)
-            return (d, filt, k, r_acc, fall_paid, is_jumped, bad, term, trunc), None
-
-        false = jnp.zeros((), bool)
-        init = (data, state.filt, state.k, jnp.zeros((), dtype), state.fall_paid,
-                state.is_jumped, state.diverged, false, false)
-        (data, filt, k, r_tick, fall_paid, is_jumped, bad, term, trunc), _ = jax.lax.scan(
-            physics_step, init, None, length=cfg.substeps)
-        new = HumanoidState(data=data, filt=filt, k=k, ret=state.ret + r_tick,
-                            fall_paid=fall_paid, is_jumped=is_jumped, c1z0=state.c1z0,
-                            diverged=bad)
-        return new, StepOut(reward=r_tick, terminal=term, truncated=trunc, diverged=bad)
-
-    info = dict(
-        preset=cfg.preset, task=cfg.task, torque_limit=cfg.torque_limit, kp=cfg.kp, kd=cfg.kd,
-        pd_integration=cfg.pd_integration, step_cost=cfg.step_cost,
-        crawl_lateral=cfg.crawl_lateral, stationary_test=cfg.stationary_test,
-        time_limit_s=cfg.time_limit_s, physics_dt=cfg.physics_dt, substeps=cfg.substeps,
-        self_collision=cfg.self_collision, solver=cfg.solver,
-        solver_iterations=cfg.solver_iterations, ls_iterations=cfg.ls_iterations,
-        friction=cfg.friction, contact_timeconst=cfg.contact_timeconst,
-        num_contact_slots=int(data0._impl.contact.dist.shape[0]),
-        head_quantities="post-step kinematics (model.head_com)",
-        contacts_and_torques="the physics step's own forward pass (pre-step positions)",
-        impl="jax")
     return Task(
         name=f"humanoid_{cfg.task}", state_dim=21, command_dim=5, dt=cfg.tick_s,
         c_p=(5, 6, 7, 8, 9), c_d=(16, 17, 18, 19, 20),
         max_episode_steps=int(round(cfg.time_limit_s / cfg.tick_s)),
         reset=reset, observe=observe, begin_action=begin_action, step=step, info=info,
         deterministic_reset=True)
+
+
+def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
+    """The task on C MuJoCo (see :func:`make_task`): the tick's 25 physics steps of the whole
+    batch in one ``jax.pure_callback`` into :class:`dcob_jax.humanoid.native.Tick`."""
+    from dcob_jax.humanoid import native
+
+    m = native.native_model(cfg)
+    tick = native.Tick(m, cfg.substeps, threads)
+    lay = tick.lay
+    # indices of the C model (qpos/qvel layout equals the MJX model's: same XML bodies/joints)
+    idx = hm.make_indices(m, None)
+    qadr = jnp.asarray(idx.qpos_adr)
+    s0 = native.initial_state(m)
+    bits0 = native.to_bits(s0)
+    qpos0 = s0[lay.qpos:lay.qpos + lay.nq]
+    qvel0 = s0[lay.qvel:lay.qvel + lay.nv]
+
+    def initial_data():
+        dtype = jnp.zeros(()).dtype  # the task's float width follows JAX's x64 switch
+        return NativeData(jnp.asarray(bits0), jnp.asarray(qpos0, dtype),
+                          jnp.asarray(qvel0, dtype))
+
+    def host_tick(bits, target):
+        out_dtype = target.dtype
+        return tick(bits, target, out_dtype)
+
+    def physics(bits, target):
+        dtype = target.dtype
+        s = cfg.substeps
+        shapes = (jax.ShapeDtypeStruct(bits.shape, jnp.uint32),
+                  jax.ShapeDtypeStruct((s, lay.nq), dtype),
+                  jax.ShapeDtypeStruct((s, lay.nv), dtype),
+                  jax.ShapeDtypeStruct((s, len(lay.dist)), dtype),
+                  jax.ShapeDtypeStruct((s, len(lay.force)), dtype))
+        return jax.pure_callback(host_tick, shapes, bits, target, vmap_method="broadcast_all")
+
+    def step(state: HumanoidState, ref, mode):
+        """One 5-ms tick (§9, §10.6 steps 2–3), its physics on C MuJoCo."""
+        data = jax.tree.map(lambda a, b: jnp.where(state.diverged, a, b),
+                            initial_data(), state.data)
+        dtype = data.qpos.dtype
+        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), mode)
+        bits, qpos, qvel, dist, u = physics(data.bits, target)
+
+        def physics_step(c, obs):
+            qp, qv, fd, uu = obs
+            return after_physics_step(cfg, idx, c, state.c1z0, state.ret, qp, qv, fd, uu), None
+
+        c, _ = jax.lax.scan(physics_step, _tick_carry(state, dtype), (qpos, qvel, dist, u))
+        return _end_tick(state, NativeData(bits, qpos[-1], qvel[-1]), c)
+
+    info = _info(cfg, "native", threads=threads, engine=f"mujoco {mujoco_version()}",
+                 formulation=("Euler + joint damping K_d + K_d·q̇ actuators (native.py)"
+                              if cfg.pd_integration == "implicit" else "as MJX"))
+    return _task(cfg, idx, initial_data, step, info)
+
+
+def mujoco_version() -> str:
+    import mujoco
+
+    return mujoco.__version__

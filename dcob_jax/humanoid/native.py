@@ -1,0 +1,178 @@
+"""The humanoid's physics tick on native MuJoCo (the C engine) across CPU threads (issue 13).
+
+One formulation for both engines (`humanoid.md` §5.2). MJX-JAX's ``implicitfast`` step solves
+(M + δt·K_d)·Δv = δt·(clip(K_p·(target − q) − K_d·q̇, ±limit) + the other forces), adding the
+actuators' K_d to the implicit matrix whether or not the force is clamped. C MuJoCo drops the
+derivative of a clamped actuator and chatters. The C model here integrates the same equation
+with plain MuJoCo elements, no plugin:
+
+* integrator ``Euler``, whose implicit matrix holds the joint damping only: every hinge gets
+  damping K_d, so the matrix is M + δt·K_d whatever the actuators do;
+* the position actuators Ak unchanged (the clamped PD force, explicit under ``Euler``);
+* per joint a second actuator Vk with force +K_d·q̇ (affine bias, no limit), which cancels the
+  explicit part −K_d·q̇ of the joint damping, so the applied force is the clamped PD alone.
+
+It reproduces the spec's MJX-JAX neck-step vector (§14.3) to 10⁻⁶ (a regression test pins it).
+The ``skyai`` preset (explicit PD, ``Euler``) needs no change: its C and MJX-JAX steps agree.
+
+The tick itself (:func:`make_tick`) is a host function over a whole batch of worlds: one call
+of ``mujoco.rollout`` runs ``substeps`` physics steps of every world on a persistent thread pool
+(no Python per world or per step) and returns, per physics step, what the task's pure reward
+and flag functions need: post-step qpos and qvel, the four touch bodies' floor distances from
+the step's own forward pass (``distance`` sensors against the floor, pre-step positions like
+MJX's ``contact.dist``) and the 17 PD forces (``actuatorfrc`` sensors). The complete physics
+state of a world is MuJoCo's ``mjSTATE_FULLPHYSICS`` vector; the solver's warm start is
+disabled in the C model (it is not part of that vector and ``rollout`` does not return it), so
+this vector is all there is and a run continued from it is bitwise the same run. The state
+travels through JAX as the raw bits of the float64 vector (uint32 pairs), so it is exact
+whatever JAX's float width.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+
+from dcob_jax.humanoid.config import HumanoidConfig
+from dcob_jax.humanoid import model as hm
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
+DISTANCE_CUTOFF = 0.05  # m; the distance sensors report min(distance, cutoff)
+
+
+def native_xml(cfg: HumanoidConfig) -> str:
+    """The C model's MJCF: :func:`model.model_xml` with the damping bank (implicit PD only) and
+    the sensors of the tick: floor distance of L0, L1, L12, L17; the 17 PD forces."""
+    xml = hm.model_xml(cfg.self_collision, damping_bank=cfg.pd_integration == "implicit")
+    dist = [f'    <distance name="floor_{hm.BODY_NAMES[b]}" body1="{hm.BODY_NAMES[b]}" '
+            f'geom2="{hm.FLOOR_GEOM}" cutoff="{DISTANCE_CUTOFF}"/>' for b in hm.TOUCH_LINKS]
+    frc = [f'    <actuatorfrc name="u_{a}" actuator="{a}"/>' for a in hm.ACTUATOR_NAMES]
+    sensors = "\n".join(["  <sensor>", *dist, *frc, "  </sensor>"])
+    return xml.replace("</mujoco>", sensors + "\n</mujoco>")
+
+
+def native_model(cfg: HumanoidConfig) -> mujoco.MjModel:
+    """The C model of ``cfg`` in the shared formulation (see the module docstring).
+
+    Implicit PD (``paper``): integrator ``Euler``, hinge damping K_d, actuators Vk = +K_d·q̇.
+    Explicit PD (``skyai``): the MJX model's own settings. Warm start and auto-reset disabled.
+    """
+    implicit = cfg.pd_integration == "implicit"
+    m = hm.load_model(cfg, xml=native_xml(cfg), damping_bank=implicit)
+    if implicit:
+        m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+        hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+        m.dof_damping[m.jnt_dofadr[hinge]] = cfg.kd
+    # warm start off: the FULLPHYSICS vector is then the whole state (exact chunks and resume);
+    # auto-reset off: a blow-up stays a blow-up (NaN or runaway), as on MJX, so the task's
+    # divergence test sees it instead of a silent restart at the standing pose
+    m.opt.disableflags |= (mujoco.mjtDisableBit.mjDSBL_WARMSTART
+                           | mujoco.mjtDisableBit.mjDSBL_AUTORESET)
+    return m
+
+
+class Layout(NamedTuple):
+    """Offsets into the C model's state and sensor vectors (static)."""
+
+    nstate: int  # length of the FULLPHYSICS vector
+    nq: int
+    nv: int
+    nu: int  # controls of the C model (17 PD targets, then the bank's, which are ignored)
+    qpos: int  # offset of qpos in the state vector (after time)
+    qvel: int
+    dist: np.ndarray  # (4,) sensor addresses of the floor distances of L0, L1, L12, L17
+    force: np.ndarray  # (17,) sensor addresses of the PD forces of A0…A16
+    act_pd: np.ndarray  # (17,) C actuator index of Ak
+
+
+def layout(m: mujoco.MjModel) -> Layout:
+    """Resolve the C model's names to offsets, once."""
+    sid = lambda n: int(m.sensor_adr[hm._id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)])  # noqa: E731
+    t = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
+    return Layout(
+        nstate=mujoco.mj_stateSize(m, STATE_SPEC), nq=m.nq, nv=m.nv, nu=m.nu, qpos=t,
+        qvel=t + m.nq,
+        dist=np.array([sid(f"floor_{hm.BODY_NAMES[b]}") for b in hm.TOUCH_LINKS]),
+        force=np.array([sid(f"u_{a}") for a in hm.ACTUATOR_NAMES]),
+        act_pd=np.array([hm._id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in hm.ACTUATOR_NAMES]))
+
+
+def initial_state(m: mujoco.MjModel) -> np.ndarray:
+    """The standing pose at rest (§3.5) as the FULLPHYSICS vector (float64, (nstate,))."""
+    d = mujoco.MjData(m)
+    s = np.empty(mujoco.mj_stateSize(m, STATE_SPEC))
+    mujoco.mj_getState(m, d, s, STATE_SPEC)
+    return s
+
+
+def to_bits(state: np.ndarray) -> np.ndarray:
+    """float64 (..., n) → uint32 (..., 2n): the exact bits, for a JAX state without x64."""
+    return np.ascontiguousarray(state, np.float64).view(np.uint32)
+
+
+def from_bits(bits: np.ndarray) -> np.ndarray:
+    """uint32 (..., 2n) → float64 (..., n), the inverse of :func:`to_bits`."""
+    return np.ascontiguousarray(bits, np.uint32).view(np.float64)
+
+
+class Tick:
+    """``substeps`` C physics steps of a batch of worlds under constant PD targets, on a pool of
+    ``threads`` threads; see :meth:`__call__`. Holds the model, one MjData per thread and the
+    pool (created on first use, so constructing a task costs no threads)."""
+
+    def __init__(self, m: mujoco.MjModel, substeps: int, threads: int):
+        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+            raise ValueError(f"threads: {threads!r}; must be an integer >= 1")
+        self.m, self.substeps, self.threads = m, substeps, threads
+        self.lay = layout(m)
+        self._pool = None
+        self._data = None
+        self._lock = threading.Lock()
+
+    def _ensure(self):
+        if self._pool is None:
+            self._pool = rollout.Rollout(nthread=self.threads if self.threads > 1 else 0)
+            self._data = [mujoco.MjData(self.m) for _ in range(self.threads)]
+
+    def __call__(self, bits, target, out_dtype=np.float32):
+        """Advance every world one control tick.
+
+        bits (..., 2·nstate) uint32: the FULLPHYSICS state; target (..., 17): the PD targets of
+        J0…J16 (already mapped to actuators Ak by the caller's order: entry k drives Ak).
+        Returns (bits', qpos (..., S, nq), qvel (..., S, nv), dist (..., S, 4), force (..., S, 17)),
+        per physics step after it (qpos, qvel) or from its forward pass (dist, force).
+        """
+        lay, s = self.lay, self.substeps
+        lead = bits.shape[:-1]
+        state0 = from_bits(np.asarray(bits).reshape(-1, 2 * lay.nstate))
+        b = state0.shape[0]
+        ctrl = np.zeros((b, 1, lay.nu))
+        ctrl[:, 0, lay.act_pd] = np.asarray(target, np.float64).reshape(b, -1)
+        ctrl = np.broadcast_to(ctrl, (b, s, lay.nu))
+        with self._lock:
+            self._ensure()
+            state, sens = self._pool.rollout(self.m, self._data, state0, ctrl, nstep=s)
+        qpos = state[..., lay.qpos:lay.qpos + lay.nq]
+        qvel = state[..., lay.qvel:lay.qvel + lay.nv]
+        out = (to_bits(state[:, -1]).reshape(*lead, 2 * lay.nstate),
+               qpos.astype(out_dtype).reshape(*lead, s, lay.nq),
+               qvel.astype(out_dtype).reshape(*lead, s, lay.nv),
+               sens[..., lay.dist].astype(out_dtype).reshape(*lead, s, len(lay.dist)),
+               sens[..., lay.force].astype(out_dtype).reshape(*lead, s, len(lay.force)))
+        return out
+
+
+def with_physics(m: mujoco.MjModel, bits: np.ndarray, qpos=None, qvel=None) -> np.ndarray:
+    """A copy of the state bits (2·nstate,) with qpos and/or qvel replaced (tests, scripts: a
+    push or a blow-up is written into the true state, not only into the JAX-side copies)."""
+    lay = layout(m)
+    s = from_bits(np.asarray(bits)).copy()
+    if qpos is not None:
+        s[lay.qpos:lay.qpos + lay.nq] = qpos
+    if qvel is not None:
+        s[lay.qvel:lay.qvel + lay.nv] = qvel
+    return to_bits(s)

@@ -1,0 +1,340 @@
+"""The native backend (C MuJoCo in the shared formulation), the task's pure functions and the
+explicit contact pairs (issue 13 items 1–3; `humanoid.md` §5.2, §7, §10, §14).
+
+Cheap tests use the C engine or pure functions. The two MJX-vs-native comparisons compile one
+MJX rollout each (about a minute apiece on a small CPU): marked ``mjx``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from dcob_jax.humanoid import env, model as hm, native  # noqa: E402
+from dcob_jax.presets import humanoid_config  # noqa: E402
+
+# --------------------------------------------------------------------------------------------
+# The shared formulation on the C engine: §14.3's neck step (the MJX-JAX column)
+# --------------------------------------------------------------------------------------------
+
+
+def _c_neck_step(m, seconds=1.0):
+    """§14.3 on the C model: targets 0 until t = 0.1 s, then J1 = J4 = 1, J3 = J6 = 0.8,
+    J0 = 0.5. Neck angle and torque after every step, max hinge speed."""
+    lay = native.layout(m)
+    d = mujoco.MjData(m)
+    dt = m.opt.timestep
+    n, on = int(round(seconds / dt)), int(round(0.1 / dt))
+    target = np.zeros(17)
+    target[[1, 4]], target[[3, 6]], target[0] = 1.0, 0.8, 0.5
+    neck_q = m.jnt_qposadr[m.joint(hm.JOINT_NAMES[0]).id]
+    hinge = m.jnt_dofadr[[m.joint(j).id for j in hm.JOINT_NAMES]]
+    q, u, speed = np.empty(n), np.empty(n), 0.0
+    for i in range(n):
+        d.ctrl[:] = 0.0
+        d.ctrl[lay.act_pd] = target if i >= on else 0.0
+        mujoco.mj_step(m, d)
+        q[i], u[i] = d.qpos[neck_q], d.actuator_force[lay.act_pd[0]]
+        speed = max(speed, float(np.abs(d.qvel[hinge]).max()))
+    return q, u, speed
+
+
+def test_neck_step_vector_on_c_model():
+    """The C model reproduces the spec's MJX-JAX row of §14.3 (a regression test: it relies on
+    Euler's implicit joint damping and explicit actuators, MuJoCo 4.0.1)."""
+    m = native.native_model(humanoid_config("crawl", "paper"))
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+    q, u, speed = _c_neck_step(m)
+    np.testing.assert_allclose(q[[999, 2499, 4999]], [0.134181, 0.356786, 0.469983], atol=2e-6)
+    np.testing.assert_allclose(u[500:504], [2.06, 0.544, 0.024, -0.005], atol=1e-3)
+    assert np.count_nonzero(np.diff(np.sign(u[600:700]))) == 0
+    assert speed == pytest.approx(3.08, abs=0.01)
+
+
+def test_plain_c_model_chatters():
+    """The reason for the formulation: the spec's own C model (implicitfast, position
+    actuators) chatters after the step (§14.3's 'do not use' row)."""
+    m = hm.load_model(humanoid_config("crawl", "paper"))  # implicitfast + position actuators
+    d = mujoco.MjData(m)
+    signs = []
+    for i in range(700):
+        d.ctrl[:] = 0.0
+        if i >= 500:
+            d.ctrl[[1, 4]], d.ctrl[[3, 6]], d.ctrl[0] = 1.0, 0.8, 0.5
+        mujoco.mj_step(m, d)
+        if i >= 600:
+            signs.append(np.sign(d.actuator_force[0]))
+    assert np.count_nonzero(np.diff(signs)) > 90
+
+
+@pytest.mark.parametrize("dt", [0.0005, 0.001])
+def test_neck_step_stable_at_longer_steps(dt):
+    """0.5 and 1 ms: no torque chatter, the first-order response 0.5·(1 − e^(−(t−0.1)/0.32))."""
+    m = native.native_model(humanoid_config("crawl", "paper", physics_dt=dt,
+                                            substeps=int(round(0.005 / dt))))
+    q, u, speed = _c_neck_step(m)
+    n = len(q)
+    on = int(round(0.1 / dt))
+    assert np.count_nonzero(np.diff(np.sign(u[on + 10:on + 10 + int(0.02 / dt)]))) == 0
+    first_order = lambda t: 0.5 * (1 - math.exp(-(t - 0.1) / 0.32))  # noqa: E731
+    np.testing.assert_allclose(q[n - 1], first_order(1.0), atol=2e-3)
+    assert speed < 4.0
+
+
+def test_skyai_c_model_is_unchanged():
+    """Explicit PD (skyai): the C model keeps the MJX model's integrator, actuators, no damping."""
+    cfg = humanoid_config("crawl", "skyai")
+    m = native.native_model(cfg)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER and m.nu == 17
+    assert np.all(m.dof_damping == 0.0)
+    q, _, _ = _c_neck_step(m, seconds=0.2)
+    assert q[-1] == pytest.approx(0.478476, abs=2e-5)  # §14.3 skyai row
+
+
+# --------------------------------------------------------------------------------------------
+# Explicit contact pairs
+# --------------------------------------------------------------------------------------------
+
+
+def test_pairs_model():
+    cfg = humanoid_config("crawl", "paper", self_collision="pairs")
+    m = hm.load_model(cfg)
+    assert m.npair == 18 + len(hm.SELF_PAIRS)
+    assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
+    np.testing.assert_allclose(m.pair_friction[0], (2.0, 2.0, 0.005, 1e-4, 1e-4))
+    np.testing.assert_allclose(m.pair_solref[0], (0.001, 1.0))
+    # the standing pose: 8 foot contacts with the same distances as the all-pairs model
+    ds = []
+    for sc in ("all", "pairs"):
+        mm = hm.load_model(humanoid_config("crawl", "paper", self_collision=sc))
+        d = mujoco.MjData(mm)
+        d.qpos[2] -= 1e-5
+        mujoco.mj_forward(mm, d)
+        ds.append(np.sort(d.contact.dist[:d.ncon]))
+    assert len(ds[0]) == len(ds[1]) == 8
+    np.testing.assert_allclose(ds[0], ds[1], atol=1e-15)
+    with pytest.raises(ValueError, match="self_collision"):
+        humanoid_config("crawl", "paper", self_collision="some")
+
+
+def test_pairs_and_all_trajectories_agree_on_c():
+    """1 s of random mirrored targets on the C engine: 'pairs' equals 'all' while no excluded
+    pair touches (the survey's finding; bitwise here, the contact sets being equal)."""
+    rng = np.random.default_rng(3)
+    targets = rng.uniform(-0.6, 0.6, (20, 5))
+    out = []
+    for sc in ("all", "pairs"):
+        m = native.native_model(humanoid_config("crawl", "paper", self_collision=sc))
+        tick = native.Tick(m, 25, 1)
+        bits = native.to_bits(native.initial_state(m))
+        qs = []
+        for k in range(200):
+            t17 = hm.mirror_matrix() @ targets[k // 10]
+            bits, qpos, *_ = tick(bits, t17, np.float64)
+            qs.append(qpos[-1])
+        out.append(np.array(qs))
+    np.testing.assert_allclose(out[0], out[1], atol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# The native tick: exact state, chunking, batching
+# --------------------------------------------------------------------------------------------
+
+
+def test_tick_state_is_exact_and_batch_independent():
+    m = native.native_model(humanoid_config("jump", "paper"))
+    tick2, tick1 = native.Tick(m, 25, 2), native.Tick(m, 50, 1)
+    b0 = native.to_bits(native.initial_state(m))
+    b0 = np.stack([b0, native.with_physics(m, b0, qvel=np.r_[0.5, np.zeros(m.nv - 1)])])
+    t = np.tile(hm.mirror_matrix() @ np.array([0.5, 0.3, -0.4, -0.6, 0.2]), (2, 1))
+    b1 = tick2(b0, t, np.float64)[0]
+    b2, qpos2 = tick2(b1, t, np.float64)[:2]
+    b2_once, qpos_once = tick1(b0, t, np.float64)[:2]
+    np.testing.assert_array_equal(b2, b2_once)  # two chunks of 25 steps = one of 50, bitwise
+    np.testing.assert_array_equal(qpos2, qpos_once[:, 25:])
+    single = tick2(b0[1], t[1], np.float64)[0]  # unbatched call = its row of the batch
+    np.testing.assert_array_equal(single, b1[1])
+    assert not np.array_equal(b1[0], b1[1])
+    with pytest.raises(ValueError, match="threads"):
+        native.Tick(m, 25, 0)
+
+
+def test_bits_roundtrip():
+    x = np.array([1.0, -2.5e-300, np.pi, 0.1])
+    np.testing.assert_array_equal(native.from_bits(native.to_bits(x)), x)
+    assert native.to_bits(x).dtype == np.uint32 and native.to_bits(x).shape == (8,)
+
+
+# --------------------------------------------------------------------------------------------
+# The task's pure functions against the spec's numbers
+# --------------------------------------------------------------------------------------------
+
+
+def test_contact_flags():
+    d = jnp.array([2.4e-17, 1e-6, 1.0001e-6, -1.85e-5])
+    np.testing.assert_array_equal(jax.jit(env.contact_flags)(d), [1.0, 1.0, 0.0, 1.0])
+
+
+def test_filter_step_initialisation_and_response():
+    a, unit = env.contact_filter_coefficient(2e-4), env.contact_filter_unit_init(2e-4)
+    f = jax.jit(lambda v, c, first: env.filter_step(v, c, first, a, unit))
+    v = f(jnp.zeros((4, 2)), jnp.array([1.0, 0, 0, 1.0]), True)
+    np.testing.assert_allclose(v[:, 1], [1.000463, 0, 0, 1.000463], atol=1e-6)  # §14.4
+    v = jnp.zeros((4, 2))
+    for _ in range(40):
+        v = f(v, jnp.ones(4), False)
+    np.testing.assert_allclose(v[0, 1], 0.103225, atol=1e-6)  # first step above 0.1
+
+
+def test_fall_penalty_once_per_action():
+    f = jax.jit(env.fall_penalty)
+    r, paid = f(jnp.array(True), jnp.array(False))
+    assert float(r) == 4.0 and bool(paid)
+    r, paid = f(jnp.array(True), paid)
+    assert float(r) == 0.0 and bool(paid)
+    r, paid = f(jnp.array(False), jnp.array(False))
+    assert float(r) == 0.0 and not bool(paid)
+
+
+def test_step_cost_forms():
+    u = jnp.arange(17.0) / 10
+    act5 = jnp.array([1, 3, 8, 9, 10])
+    want_paper = 0.1 * np.linalg.norm(np.asarray(u)[[1, 3, 8, 9, 10]]) * 2e-4
+    want_skyai = 0.1 * np.linalg.norm(np.asarray(u)) * 2e-4 ** 2
+    np.testing.assert_allclose(env.step_cost(u, act5, 2e-4, "paper"), want_paper, rtol=1e-6)
+    np.testing.assert_allclose(env.step_cost(u, act5, 2e-4, "skyai"), want_skyai, rtol=1e-6)
+    # saturated paper cost: at most 0.1·2.06·√5 per second (§10.1)
+    full = jnp.full(17, 2.06)
+    assert float(env.step_cost(full, act5, 2e-4, "paper")) * 5000 == pytest.approx(
+        0.1 * 2.06 * math.sqrt(5), rel=1e-6)
+
+
+def test_crawl_reward():
+    r = jax.jit(env.crawl_reward)(0.3, 0.02, 1e-5, 4.0)
+    assert float(r) == pytest.approx(0.01 * 0.3 - 0.1 * 0.02 ** 2 - 1e-5 - 4.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("c1z, c1z_dot, feet, jumping", [
+    (0.30837, 0.1, False, True),
+    (0.30837, -0.1, False, False),  # falling head
+    (0.30837, 0.1, True, False),  # a foot touches
+    (0.2312, 0.1, False, False),  # below 0.75·c1z(0) = 0.2313
+    (0.2314, 0.0, False, True),
+])
+def test_jump_reward(c1z, c1z_dot, feet, jumping):
+    r, r_jp = jax.jit(env.jump_reward, static_argnums=6)(c1z, c1z_dot, 0.30837, feet, 1e-5,
+                                                         0.0, 2e-4)
+    want = 100 * c1z * 2e-4 if jumping else 0.0
+    assert float(r_jp) == pytest.approx(want, rel=1e-6)
+    assert float(r) == pytest.approx(want - 1e-5, rel=1e-5, abs=1e-9)
+
+
+def test_stationary_and_ends():
+    v = jnp.array([0.5, -1.5] + [0.0] * 9)
+    assert not bool(env.stationary(v, "abs_all")) and bool(env.stationary(v, "signed_max"))
+    t, f = jnp.array(True), jnp.array(False)
+    assert bool(env.jump_end(t, f, f, f, f))  # fallen
+    assert bool(env.jump_end(f, t, t, t, t))  # landed
+    assert not bool(env.jump_end(f, t, t, f, t))  # never jumped
+    assert not bool(env.jump_end(f, t, f, t, t))  # one foot
+    assert bool(env.crawl_end(-40.0, -40.0)) and not bool(env.crawl_end(-39.99, -40.0))
+    assert bool(env.time_limit_reached(100_000, 100_000))
+    assert not bool(env.time_limit_reached(99_999, 100_000))
+
+
+def test_diverged():
+    q, v = jnp.zeros(24), jnp.zeros(23)
+    assert not bool(env.diverged(q, v))
+    assert bool(env.diverged(q, v.at[5].set(1001.0)))
+    assert not bool(env.diverged(q, v.at[5].set(-1000.0)))
+    assert bool(env.diverged(q, v.at[5].set(jnp.nan)))
+    assert bool(env.diverged(q.at[3].set(jnp.inf), v))
+
+
+# --------------------------------------------------------------------------------------------
+# The native task
+# --------------------------------------------------------------------------------------------
+
+TICKS = 40
+_REFS = np.random.default_rng(7).uniform(-0.8, 0.8, (TICKS, 5)).astype(np.float32)
+_MODES = np.array(([0] * 10 + [1] * 10) * 2, np.int32)
+
+
+def _rollout(task, s0):
+    def run(s0):
+        def body(s, xs):
+            ref, mode = xs
+            s = task.begin_action(s)
+            s, out = task.step(s, ref, mode)
+            return s, (task.observe(s), out.reward, out.terminal, out.diverged,
+                       env.touching(s.filt))
+
+        return jax.lax.scan(body, s0, (jnp.asarray(_REFS), jnp.asarray(_MODES)))[1]
+
+    return jax.tree.map(np.asarray, jax.jit(run)(s0))
+
+
+def _native_task(task_name, **kw):
+    return env.make_task(humanoid_config(task_name, "paper", **kw), backend="native", threads=2)
+
+
+def test_native_task_info_and_errors():
+    task = _native_task("crawl")
+    assert task.info["backend"] == "native" and task.info["threads"] == 2
+    with pytest.raises(ValueError, match="backend"):
+        env.make_task(humanoid_config("crawl", "paper"), backend="warp")
+
+
+def test_native_divergence_is_flagged_and_contained():
+    task = _native_task("crawl")
+    m = native.native_model(humanoid_config("crawl", "paper"))
+    s0 = task.reset(None)
+    step = jax.jit(task.step)
+    for bad in (np.nan, 2e3):
+        qvel = np.zeros(m.nv)
+        qvel[8] = bad
+        s = s0._replace(data=s0.data._replace(
+            bits=jnp.asarray(native.with_physics(m, s0.data.bits, qvel=qvel))))
+        s1, out = step(s, jnp.zeros(5), jnp.int32(0))
+        assert out.diverged and np.isfinite(out.reward) and not out.terminal
+        s2, out2 = step(s1, jnp.zeros(5), jnp.int32(0))
+        assert out2.diverged and float(out2.reward) == 0.0
+        assert np.isfinite(np.asarray(s2.data.qpos)).all()
+
+
+def test_native_vmap_equals_loop():
+    task = _native_task("jump")
+    s0 = task.reset(None)
+    step = jax.jit(jax.vmap(task.step, in_axes=(None, 0, None)))
+    refs = jnp.asarray(_REFS[:3])
+    s_b, out_b = step(s0, refs, jnp.int32(0))
+    for i in range(3):
+        s_i, out_i = jax.jit(task.step)(s0, refs[i], jnp.int32(0))
+        np.testing.assert_array_equal(np.asarray(s_b.data.bits[i]), np.asarray(s_i.data.bits))
+        assert float(out_b.reward[i]) == float(out_i.reward)
+
+
+@pytest.mark.mjx
+@pytest.mark.parametrize("task_name", ["crawl", "jump"])
+def test_native_agrees_with_mjx(task_name):
+    """40 ticks (0.2 s) of scripted commands from the standing pose: the 21-D state of both
+    backends agrees per tick to 2·10⁻³ (float32 MJX vs float64 C), the tick rewards to 10⁻⁵
+    and their sum to 10⁻⁴; the touch flags are identical."""
+    cfg = humanoid_config(task_name, "paper")
+    nat = env.make_task(cfg, backend="native", threads=1)
+    mj = env.make_task(cfg)
+    x_n, r_n, term_n, div_n, touch_n = _rollout(nat, nat.reset(None))
+    x_m, r_m, term_m, div_m, touch_m = _rollout(mj, mj.reset(None))
+    np.testing.assert_allclose(x_n, x_m, atol=2e-3)
+    np.testing.assert_allclose(x_n[:10], x_m[:10], atol=1e-4)
+    np.testing.assert_allclose(r_n, r_m, atol=1e-5)
+    assert abs(r_n.sum() - r_m.sum()) < 1e-4
+    np.testing.assert_array_equal(touch_n, touch_m)
+    np.testing.assert_array_equal(term_n, term_m)
+    assert not div_n.any() and not div_m.any()
