@@ -2,11 +2,12 @@
 
 Every action, whatever its set, becomes an :class:`ActionPlan` at its start state: a cubic
 reference polynomial in the controlled coordinates, read at min(t, t_end), plus a duration in steps
-and two flags. At step i of the action the command handed to the task is
+and named flags. At step i of the action the command handed to the task is
 
     ref_i = q_d((i + offset)·δt) + rel·C_p(x(t_i))
 
-and the task interprets it through its controller (its ``mode`` argument). So
+and the task interprets it through its controller, told by the plan's flags (``direct``,
+``free_uncontrolled``, ``own_reference``, which each action set sets from its own spec). So
 
 * DCOB:            the cubic of eqs. 6–7, ``rel`` = 0, N from eq. 12;
 * radial (nav):    a constant polynomial u_max·dir_a, ``rel`` = 0, fixed N, the task's direct mode;
@@ -40,14 +41,28 @@ class ActionPlan(NamedTuple):
     t_end:   the polynomial is read at min(t, t_end) (T_f,eff for DCOB)
     n_steps: int32, the action's duration in task steps (≥ 1)
     rel:     1.0 to add C_p(x(t)) to the reference at every step (grid 'per_tick'), else 0.0
-    mode:    int32 command mode passed to the task (its meaning is the task's)
+    direct:  bool, the command is the control itself, not a reference to track (radial, eq. 26)
+    free_uncontrolled: bool, the task's uncontrolled joints follow their own angle instead of
+             holding 0 (humanoid grid 'free', §11.2)
+    own_reference: bool, every driven joint adds the displacement to its own angle, the
+             mirrored ones included (humanoid grid 'per_tick', the original's command)
     """
 
     coef: jnp.ndarray
     t_end: jnp.ndarray
     n_steps: jnp.ndarray
     rel: jnp.ndarray
-    mode: jnp.ndarray
+    direct: jnp.ndarray
+    free_uncontrolled: jnp.ndarray
+    own_reference: jnp.ndarray
+
+    @property
+    def mode(self):
+        """The int32 command code of ``Task.step`` (environment.py): bit 0 = ``direct`` or
+        ``free_uncontrolled`` (no set has both: radial sets are navigation's, grids the
+        humanoid's), bit 1 = ``own_reference``."""
+        return ((self.direct | self.free_uncontrolled).astype(jnp.int32)
+                + 2 * self.own_reference.astype(jnp.int32))
 
 
 def step_reference(plan: ActionPlan, i, q_now, dt: float, offset: int):
@@ -93,7 +108,7 @@ class GridSet:
     delta_phi: float
     steps: int
     reference: str = "fixed"  # 'fixed' (eq. 34) | 'per_tick' (original)
-    uncontrolled: str = "hold_zero"  # 'hold_zero' | 'free' (the task's command mode 1)
+    uncontrolled: str = "hold_zero"  # 'hold_zero' | 'free' (ActionPlan.free_uncontrolled)
     dims: int = 5
 
     @property
@@ -168,8 +183,8 @@ class ActionSetParams(NamedTuple):
     table_steps:   int32, fixed duration of a table action
     table_base:    1.0 to add C_p(x(t_n)) at the action start (grid 'fixed'), else 0.0
     table_rel:     1.0 to add C_p(x(t)) at every step (grid 'per_tick'), else 0.0
-    table_mode:    int32, the task command mode for table actions
-    dcob_mode:     int32, the task command mode for DCOB actions
+    table_direct, table_free, table_own: bool, the table actions' ActionPlan flags (direct,
+                   free_uncontrolled, own_reference); DCOB actions have none of them
     """
 
     set_index: jnp.ndarray
@@ -180,8 +195,9 @@ class ActionSetParams(NamedTuple):
     table_steps: jnp.ndarray
     table_base: jnp.ndarray
     table_rel: jnp.ndarray
-    table_mode: jnp.ndarray
-    dcob_mode: jnp.ndarray
+    table_direct: jnp.ndarray
+    table_free: jnp.ndarray
+    table_own: jnp.ndarray
 
 
 class ActionData(NamedTuple):
@@ -226,13 +242,15 @@ class ActionSetBundle:
 
 
 def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.ndarray,
-                      statics: ActionStatics, *, dcob_mode: int = 0,
-                      table_mode_of=None) -> ActionSetBundle:
+                      statics: ActionStatics, *, table_mode_of=None) -> ActionSetBundle:
     """Stack the parameters of several action sets over one basis set.
 
-    ``table_mode_of(spec) -> int`` gives the task's command mode for a table set (navigation:
-    radial actions are direct commands; humanoid: grid 'free' frees the uncontrolled joints).
+    Each set's command flags come from its spec: radial actions are direct commands; a grid
+    frees the uncontrolled joints ('free') and re-references each joint ('per_tick').
+    ``table_mode_of`` is accepted and ignored (the former callback into the task; callers are
+    dropping it).
     """
+    del table_mode_of
     k = basis.num_units
     p = len(statics.c_p)
     sizes = [num_actions(s, k) for s in specs]
@@ -243,7 +261,8 @@ def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.n
     for s_idx, (spec, n) in enumerate(zip(specs, sizes)):
         table = np.zeros((a_max, p))
         intervals = np.ones(i_max)
-        n_int, steps, base, rel, tmode = 1, 1, 0.0, 0.0, 0
+        n_int, steps, base, rel = 1, 1, 0.0, 0.0
+        direct, free, own = False, False, False
         if isinstance(spec, DCOBSet):
             intervals[: len(spec.intervals)] = spec.intervals
             intervals[len(spec.intervals):] = spec.intervals[-1]
@@ -254,6 +273,7 @@ def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.n
                 raise ValueError(f"action_sets: {spec.name} needs a 2-D command; this task has {p}")
             table[:n] = spec.u_max * radial_directions(spec.n_dir)
             steps = spec.steps
+            direct = True
         else:
             if p != spec.dims:
                 raise ValueError(f"action_sets: {spec.name} needs {spec.dims} controlled "
@@ -262,15 +282,16 @@ def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.n
             steps = spec.steps
             base = 1.0 if spec.reference == "fixed" else 0.0
             rel = 1.0 if spec.reference == "per_tick" else 0.0
+            free = spec.uncontrolled == "free"
+            own = spec.reference == "per_tick"
         if not isinstance(spec, DCOBSet):
-            tmode = int(table_mode_of(spec)) if table_mode_of is not None else 0
             max_steps = max(max_steps, steps)
         tables.append(table)
         rows.append(ActionSetParams(
             set_index=np.int32(s_idx), is_dcob=np.bool_(isinstance(spec, DCOBSet)),
             num_actions=np.int32(n), intervals=intervals, num_intervals=np.int32(n_int),
             table_steps=np.int32(steps), table_base=np.float64(base), table_rel=np.float64(rel),
-            table_mode=np.int32(tmode), dcob_mode=np.int32(dcob_mode)))
+            table_direct=np.bool_(direct), table_free=np.bool_(free), table_own=np.bool_(own)))
     stacked = ActionSetParams(*(np.stack(leaves) for leaves in zip(*rows)))
     return ActionSetBundle(tuple(s.name for s in specs), stacked, np.stack(tables), tuple(sizes),
                            a_max, max_steps)
@@ -297,7 +318,8 @@ def dcob_plan(geom: ActionData, params: ActionSetParams, statics: ActionStatics,
     d = dcob.norm(mu_k - x, statics.distance_norm)
     t_n = dcob.abbreviated_duration(t_f, dn_x, d)  # eq. 12
     n = dcob.duration_steps(t_n, statics.dt)
-    return ActionPlan(coef, t_eff, n, jnp.zeros((), coef.dtype), params.dcob_mode)
+    false = jnp.zeros((), bool)
+    return ActionPlan(coef, t_eff, n, jnp.zeros((), coef.dtype), false, false, false)
 
 
 def table_plan(geom: ActionData, params: ActionSetParams, statics: ActionStatics, x, a):
@@ -308,7 +330,8 @@ def table_plan(geom: ActionData, params: ActionSetParams, statics: ActionStatics
     coef = jnp.stack([value, zeros, zeros, zeros])
     dtype = coef.dtype
     return ActionPlan(coef, jnp.ones((), dtype), params.table_steps,
-                      params.table_rel.astype(dtype), params.table_mode)
+                      params.table_rel.astype(dtype), params.table_direct, params.table_free,
+                      params.table_own)
 
 
 def plan_action(geom: ActionData, params: ActionSetParams, statics: ActionStatics, x, phi, a):

@@ -5,8 +5,9 @@ pushes it radially outward, ten walls (in the original's order) deflect or stop 
 (eqs. 17–20) pays +1 once for reaching the goal, −0.5 once for leaving the plane [−1, 1]² and a
 step cost of 25·‖u‖²·δt. Episode ends are deferred to the end of the current action by the runner.
 
-Command modes (the action's ``mode``): 0 = follow a reference, u = q_d − x (DCOB, eq. 23);
-1 = direct, u = the reference itself (radial actions, eq. 26).
+Command modes (the ``mode`` of Task.step, i.e. ActionPlan.mode): 0 = follow a reference,
+u = q_d − x (DCOB, eq. 23); 1 = direct, u = the reference itself (radial actions, eq. 26;
+``ActionPlan.direct``).
 """
 
 from __future__ import annotations
@@ -177,6 +178,7 @@ def make_task(cfg: NavConfig, dtype=jnp.float32) -> Task:
 
 
 def table_mode(spec) -> int:
-    """Radial actions are direct displacement commands."""
+    """Deprecated, ignored: action_sets.build_action_sets sets ``ActionPlan.direct`` for radial
+    sets itself. Kept only while experiments.py still passes it as ``table_mode_of``."""
     del spec
     return MODE_DIRECT
