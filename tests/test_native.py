@@ -218,6 +218,10 @@ def test_step_cost_forms():
 def test_crawl_reward():
     r = jax.jit(env.crawl_reward)(0.3, 0.02, 1e-5, 4.0)
     assert float(r) == pytest.approx(0.01 * 0.3 - 0.1 * 0.02 ** 2 - 1e-5 - 4.0, rel=1e-6)
+    # at a 1-ms physics step each step stands for five of the spec's 0.2-ms steps
+    assert env.crawl_step_weight(0.0002) == 1.0 and env.crawl_step_weight(0.001) == 5.0
+    r5 = env.crawl_reward(0.3, 0.02, 0.0, 0.0, env.crawl_step_weight(0.001))
+    assert float(r5) == pytest.approx(5 * (0.01 * 0.3 - 0.1 * 0.02 ** 2), rel=1e-6)
 
 
 @pytest.mark.parametrize("c1z, c1z_dot, feet, jumping", [
@@ -323,18 +327,22 @@ def test_native_vmap_equals_loop():
 @pytest.mark.mjx
 @pytest.mark.parametrize("task_name", ["crawl", "jump"])
 def test_native_agrees_with_mjx(task_name):
-    """40 ticks (0.2 s) of scripted commands from the standing pose: the 21-D state of both
-    backends agrees per tick to 2·10⁻³ (float32 MJX vs float64 C), the tick rewards to 10⁻⁵
-    and their sum to 10⁻⁴; the touch flags are identical."""
-    cfg = humanoid_config(task_name, "paper")
-    nat = env.make_task(cfg, backend="native", threads=1)
-    mj = env.make_task(cfg)
-    x_n, r_n, term_n, div_n, touch_n = _rollout(nat, nat.reset(None))
-    x_m, r_m, term_m, div_m, touch_m = _rollout(mj, mj.reset(None))
-    np.testing.assert_allclose(x_n, x_m, atol=2e-3)
-    np.testing.assert_allclose(x_n[:10], x_m[:10], atol=1e-4)
-    np.testing.assert_allclose(r_n, r_m, atol=1e-5)
-    assert abs(r_n.sum() - r_m.sum()) < 1e-4
+    """40 ticks (0.2 s) of scripted commands (both command modes, the feet lifting and landing)
+    from the standing pose, in float64: the 21-D state of both backends agrees per tick to
+    10⁻⁹, the tick rewards to 10⁻¹⁰ and the touch flags and end events exactly (measured:
+    1.2·10⁻¹² and 10⁻¹⁴). In float32 MJX's own rounding dominates (≈ 5·10⁻² in joint
+    velocities after some ticks), which is why the comparison is made in float64."""
+    with jax.enable_x64(True):
+        cfg = humanoid_config(task_name, "paper")
+        nat = env.make_task(cfg, backend="native", threads=1)
+        mj = env.make_task(cfg)
+        x_n, r_n, term_n, div_n, touch_n = _rollout(nat, nat.reset(None))
+        x_m, r_m, term_m, div_m, touch_m = _rollout(mj, mj.reset(None))
+    assert x_n.dtype == x_m.dtype == np.float64
+    np.testing.assert_allclose(x_n, x_m, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r_n, r_m, rtol=0, atol=1e-10)
+    assert abs(r_n.sum() - r_m.sum()) < 1e-9
     np.testing.assert_array_equal(touch_n, touch_m)
     np.testing.assert_array_equal(term_n, term_m)
     assert not div_n.any() and not div_m.any()
+    assert touch_n[:, 2:].any() and not touch_n[:, 2:].all()  # the feet leave and touch

@@ -1,10 +1,13 @@
-"""The 5-DoF humanoid of paper section VI on MuJoCo MJX (JAX backend), `humanoid.md`.
+"""The 5-DoF humanoid of paper section VI on MuJoCo MJX (JAX backend) or native MuJoCo, `humanoid.md`.
 
 * :mod:`dcob_jax.humanoid.config` — :class:`HumanoidConfig` (no MuJoCo needed);
 * :mod:`dcob_jax.humanoid.model` — the shipped MJCF (``humanoid.xml``), the configuration's
   physics flags, the MJX model (``impl='jax'``) and the names resolved to index arrays;
 * :mod:`dcob_jax.humanoid.env` — the crawling and jumping tasks as a
-  :class:`dcob_jax.environment.Task` (one task step = one 5-ms control tick of 25 physics steps).
+  :class:`dcob_jax.environment.Task` (one task step = one 5-ms control tick of 25 physics steps),
+  on MJX (``make_task(cfg)``) or native MuJoCo (``make_task(cfg, backend='native', threads=N)``);
+* :mod:`dcob_jax.humanoid.native` — the C-engine model in the formulation shared with MJX-JAX
+  and the batched physics tick (``mujoco.rollout`` on a thread pool).
 
 The names below are imported on first use, so ``dcob_jax.humanoid.config`` works without the
 ``mjx`` extra; the others need it (``pip install 'dcob_jax[mjx]'``).

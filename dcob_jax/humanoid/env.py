@@ -222,10 +222,24 @@ def step_cost(u, act5, dt: float, form: str):
     return STEP_COST_GAIN * jnp.sqrt(jnp.sum(jnp.square(u))) * dt * dt
 
 
-def crawl_reward(c0x_dot, lateral, r_sc, r_fd):
-    """The crawl's per-step reward, eqs. 36–40: 0.01·ċ0x − 0.1·lateral² − r_sc − r_fd, with
-    lateral = c0y (``position``, eq. 38) or ċ0y (``velocity``), torso quantities post-step."""
-    return CRAWL_SPEED_GAIN * c0x_dot - CRAWL_LATERAL_GAIN * jnp.square(lateral) - r_sc - r_fd
+def crawl_reward(c0x_dot, lateral, r_sc, r_fd, step_weight=1.0):
+    """The crawl's per-step reward, eqs. 36–40: w·(0.01·ċ0x − 0.1·lateral²) − r_sc − r_fd, with
+    lateral = c0y (``position``, eq. 38) or ċ0y (``velocity``), torso quantities post-step.
+
+    The speed and lateral terms are per-step values of the spec's 0.2-ms step (§10.1; they carry
+    no δt); w = δt / 0.2 ms (:func:`crawl_step_weight`) keeps their sum per second the same at
+    a coarser physics step (w = 1 exactly at 0.2 ms). r_sc and the jump term carry δt already.
+    """
+    return (step_weight * (CRAWL_SPEED_GAIN * c0x_dot - CRAWL_LATERAL_GAIN * jnp.square(lateral))
+            - r_sc - r_fd)
+
+
+REFERENCE_DT = 0.0002  # the spec's physics step, on which per-step reward values are defined
+
+
+def crawl_step_weight(dt: float) -> float:
+    """w = δt / 0.2 ms for :func:`crawl_reward` (1.0 at the spec's step)."""
+    return 1.0 if dt == REFERENCE_DT else dt / REFERENCE_DT
 
 
 def jump_reward(c1z, c1z_dot, c1z0, feet_touch, r_sc, r_fd, dt: float):
@@ -299,7 +313,7 @@ def after_physics_step(cfg: HumanoidConfig, idx: hm.Indices, c: StepCarry, c1z0,
                          stationary(v, cfg.stationary_test))
     else:
         lateral = qpos[r0 + 1] if cfg.crawl_lateral == "position" else qvel[dr0 + 1]
-        r = crawl_reward(qvel[dr0], lateral, r_sc, r_fd)
+        r = crawl_reward(qvel[dr0], lateral, r_sc, r_fd, crawl_step_weight(dt))
         event = None  # the return cutoff needs the running sum below
     # divergence: its rewards and events are void
     bad = c.bad | diverged(qpos, qvel)
@@ -448,19 +462,34 @@ def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
         return NativeData(jnp.asarray(bits0), jnp.asarray(qpos0, dtype),
                           jnp.asarray(qvel0, dtype))
 
-    def host_tick(bits, target):
-        out_dtype = target.dtype
-        return tick(bits, target, out_dtype)
-
     def physics(bits, target):
-        dtype = target.dtype
+        """The C tick behind ``jax.pure_callback``; vmap hands it the whole batch at once.
+
+        In float32 the arrays cross as they are. In float64 they cross as raw uint32 bits
+        both ways: the callback's thread does not see a scoped x64 switch (``jax.enable_x64``)
+        and would round them to float32.
+        """
+        wide = np.dtype(target.dtype) == np.float64
         s = cfg.substeps
-        shapes = (jax.ShapeDtypeStruct(bits.shape, jnp.uint32),
-                  jax.ShapeDtypeStruct((s, lay.nq), dtype),
-                  jax.ShapeDtypeStruct((s, lay.nv), dtype),
-                  jax.ShapeDtypeStruct((s, len(lay.dist)), dtype),
-                  jax.ShapeDtypeStruct((s, len(lay.force)), dtype))
-        return jax.pure_callback(host_tick, shapes, bits, target, vmap_method="broadcast_all")
+        sizes = ((s, lay.nq), (s, lay.nv), (s, len(lay.dist)), (s, len(lay.force)))
+        if wide:
+            shapes = [jax.ShapeDtypeStruct(z + (2,), jnp.uint32) for z in sizes]
+            target = jax.lax.bitcast_convert_type(target, jnp.uint32)  # (..., 17, 2)
+        else:
+            shapes = [jax.ShapeDtypeStruct(z, target.dtype) for z in sizes]
+        shapes = (jax.ShapeDtypeStruct(bits.shape, jnp.uint32), *shapes)
+
+        def host_tick(bits_h, target_h):
+            if not wide:
+                return tick(bits_h, np.asarray(target_h), np.float32)
+            target_h = np.ascontiguousarray(target_h).view(np.float64)[..., 0]
+            out = tick(bits_h, target_h, np.float64)
+            return (out[0], *(np.ascontiguousarray(a)[..., None].view(np.uint32) for a in out[1:]))
+
+        out = jax.pure_callback(host_tick, shapes, bits, target, vmap_method="broadcast_all")
+        if wide:
+            out = (out[0], *(jax.lax.bitcast_convert_type(a, jnp.float64) for a in out[1:]))
+        return out
 
     def step(state: HumanoidState, ref, mode):
         """One 5-ms tick (§9, §10.6 steps 2–3), its physics on C MuJoCo."""

@@ -117,16 +117,30 @@ class Physics(NamedTuple):
     idx: Indices
 
 
-# The self-collision pairs of ``self_collision='pairs'``: the robot–robot geom pairs that came
-# within SURVEY_MARGIN of touching in the contact survey (scripts/contact_pair_survey.py: falls,
-# random 5-DoF motion, grid 'free' and the skyai preset, all-pairs model with inactive contacts
-# reported out to 1 cm). Every robot geom also gets its pair with the floor.
+# The self-collision pairs of ``self_collision='pairs'``: the 35 robot–robot geom pairs that came
+# within 5 mm of each other (25 of them touched) in the contact survey
+# (scripts/contact_pair_survey.py, benchmarks/results/contact_pair_survey_cpu.jsonl: 4 × 40
+# episodes of 5 s — random 5-DoF moves and grid 'free' under the paper preset, grid 'per_tick'
+# and moves under skyai, a quarter of them pushed to fall), completed by their left/right
+# mirror twins: 39 of the 136 non-adjacent robot pairs. Every robot geom also gets its pair
+# with the floor.
 SELF_PAIRS = (
-    ("G10_l_shank", "G12_l_foot"), ("G15_r_shank", "G17_r_foot"),
-    ("G9_l_thigh", "G12_l_foot"), ("G14_r_thigh", "G17_r_foot"),
-    ("G8_l_hip", "G12_l_foot"), ("G13_r_hip", "G17_r_foot"),
-    ("G11_l_ankle", "G16_r_ankle"),
-    ("G0_torso", "G12_l_foot"), ("G0_torso", "G17_r_foot"),
+    ("G0_torso", "G4_l_forearm"), ("G0_torso", "G7_r_forearm"), ("G0_torso", "G9_l_thigh"),
+    ("G0_torso", "G11_l_ankle"), ("G0_torso", "G12_l_foot"), ("G0_torso", "G14_r_thigh"),
+    ("G0_torso", "G16_r_ankle"), ("G0_torso", "G17_r_foot"), ("G3_l_upper_arm", "G12_l_foot"),
+    ("G4_l_forearm", "G8_l_hip"), ("G4_l_forearm", "G9_l_thigh"),
+    ("G4_l_forearm", "G10_l_shank"), ("G4_l_forearm", "G11_l_ankle"),
+    ("G4_l_forearm", "G12_l_foot"), ("G6_r_upper_arm", "G17_r_foot"),
+    ("G7_r_forearm", "G13_r_hip"), ("G7_r_forearm", "G14_r_thigh"),
+    ("G7_r_forearm", "G15_r_shank"), ("G7_r_forearm", "G16_r_ankle"),
+    ("G7_r_forearm", "G17_r_foot"), ("G8_l_hip", "G10_l_shank"), ("G8_l_hip", "G11_l_ankle"),
+    ("G8_l_hip", "G12_l_foot"), ("G8_l_hip", "G13_r_hip"), ("G9_l_thigh", "G11_l_ankle"),
+    ("G9_l_thigh", "G12_l_foot"), ("G10_l_shank", "G12_l_foot"), ("G10_l_shank", "G17_r_foot"),
+    ("G11_l_ankle", "G16_r_ankle"), ("G11_l_ankle", "G17_r_foot"),
+    ("G12_l_foot", "G15_r_shank"), ("G12_l_foot", "G16_r_ankle"), ("G12_l_foot", "G17_r_foot"),
+    ("G13_r_hip", "G15_r_shank"), ("G13_r_hip", "G16_r_ankle"), ("G13_r_hip", "G17_r_foot"),
+    ("G14_r_thigh", "G16_r_ankle"), ("G14_r_thigh", "G17_r_foot"),
+    ("G15_r_shank", "G17_r_foot"),
 )
 SELF_COLLISION = ("all", "pairs", "none")
 SOLIMP_DEFAULT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp (spec §6.2)
