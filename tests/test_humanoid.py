@@ -262,10 +262,11 @@ def test_config_applied(preset, kp, kd, limit, integrator):
     assert not m.dof_damping.any() and not m.dof_armature.any() and not m.dof_frictionloss.any()
 
 
-@pytest.mark.parametrize("self_collision, slots", [("all", 229), ("none", 40)])
+@pytest.mark.parametrize("self_collision, slots", [("all", 229), ("pairs", 102), ("none", 40)])
 def test_contact_slots(self_collision, slots):
-    """154 candidate pairs / 229 slots with self-collision (§6.2); 18 floor pairs (40 slots)
-    without. The floor slots of L0, L1, L12, L17 are resolved by geom pair."""
+    """154 candidate pairs / 229 slots with self-collision (§6.2); the explicit list, 18 floor
+    pairs + 39 self pairs (102 slots); 18 floor pairs (40 slots) without. The floor slots of
+    L0, L1, L12, L17 are resolved by geom pair."""
     cfg = humanoid_config("crawl", "paper", self_collision=self_collision)
     m = hm.load_model(cfg)
     mx = mjx.put_model(m, impl="jax")
@@ -281,6 +282,14 @@ def test_contact_slots(self_collision, slots):
         assert idx.floor_slots.shape[1] == 4  # box–plane: four corner slots per body
     if self_collision == "none":
         assert ((geoms == floor).any(axis=1)).all()
+    if self_collision == "pairs":
+        self_pairs = {tuple(sorted(p)) for p in geoms[~(geoms == floor).any(axis=1)].tolist()}
+        want = {tuple(sorted(_geom(m, a) for a in p)) for p in hm.SELF_PAIRS}
+        assert self_pairs == want
+
+
+def _geom(m, name):
+    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
 
 
 def test_indices_and_mirror(phys_paper):
