@@ -18,7 +18,9 @@ sequences on 'all', 'pairs' and 'none', plus 'all' from a 1e-9 rad perturbed sta
 floor of a chaotic rollout), compared at 1 s and at the end. One JSON object per line.
 
     PYTHONPATH=$PWD python scripts/contact_pair_survey.py --episodes 40 --seconds 5 \
-        --out benchmarks/results/contact_pair_survey_cpu.jsonl
+        --out benchmarks/results/contact_pair_survey_cpu.jsonl        (chose SELF_PAIRS)
+    PYTHONPATH=$PWD python scripts/contact_pair_survey.py --episodes 20 --seconds 5 \
+        --out benchmarks/results/contact_pair_check_cpu.jsonl         (checked the final list)
 """
 
 from __future__ import annotations
@@ -143,6 +145,8 @@ def main():
     ap.add_argument("--episodes", type=int, default=40)
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--push-fraction", type=float, default=0.25)
+    ap.add_argument("--first-episode", type=int, default=0,
+                    help="seed offset: episodes first … first+episodes−1 (out-of-sample checks)")
     ap.add_argument("--out", default="benchmarks/results/contact_pair_survey_cpu.jsonl")
     args = ap.parse_args()
     ticks = int(round(args.seconds / 0.005))
@@ -158,7 +162,7 @@ def main():
         falls = 0
         t0 = time.perf_counter()
         for ep in range(args.episodes):
-            rng = np.random.default_rng(1000 * MODES.index(mode) + ep)
+            rng = np.random.default_rng(1000 * MODES.index(mode) + args.first_episode + ep)
             push = None
             if rng.random() < args.push_fraction:
                 push = rng.normal(0, 0.6, 3) * np.array([1, 1, 0.2])
@@ -177,6 +181,7 @@ def main():
                                  float(dq[-1, :3].max())))
         rows = sorted(closest_all.items(), key=lambda kv: kv[1])
         rec = dict(kind="contact_pairs", mode=mode, episodes=args.episodes, seconds=args.seconds,
+                   first_episode=args.first_episode, self_pairs=len(hm.SELF_PAIRS),
                    falls=falls, wall_s=time.perf_counter() - t0, mujoco=mujoco.__version__,
                    pairs=[dict(geoms=[names[a], names[b]], min_dist=v) for (a, b), v in rows])
         for k, v in diffs.items():

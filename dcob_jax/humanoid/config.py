@@ -42,9 +42,10 @@ class HumanoidConfig:
     # simulation (§6, §9): performance knobs are flags too, so their cost can be measured
     physics_dt: float = 0.0002
     substeps: int = 25  # physics steps per 5-ms control tick
-    # 'all' (spec §6.2: every non-adjacent pair) | 'pairs' (explicit list, model.SELF_PAIRS) |
-    # 'none' (floor contacts only)
-    self_collision: str = "all"
+    # 'pairs' (the default: the floor pairs and the self pairs that can touch, model.SELF_PAIRS;
+    # trajectories equal to 'all' in the contact survey, 102 instead of 229 MJX contact slots) |
+    # 'all' (spec §6.2: every non-adjacent pair, kept for checks) | 'none' (floor contacts only)
+    self_collision: str = "pairs"
     solver: str = "newton"  # 'newton' | 'cg'
     solver_iterations: int = 10
     ls_iterations: int = 10
