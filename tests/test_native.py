@@ -345,3 +345,46 @@ def test_native_agrees_with_mjx(task_name):
     np.testing.assert_array_equal(term_n, term_m)
     assert not div_n.any() and not div_m.any()
     assert np.abs(x_n[:, 5:10]).max() > 0.2  # the joints did move
+
+
+# --------------------------------------------------------------------------------------------
+# The learner program on the native backend (the runner unchanged)
+# --------------------------------------------------------------------------------------------
+
+
+def _native_experiment():
+    from dcob_jax import runner
+    from dcob_jax.dcob import nearest_bf_distances
+    from dcob_jax.experiments import humanoid_action_sets
+    from dcob_jax.ngnet import make_basis_set
+
+    cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)
+    rng = np.random.default_rng(0)
+    x0 = np.zeros(21)
+    x0[0], x0[1] = 0.242095, 1.0
+    scale = np.r_[0.05, [0.1] * 4, [0.5] * 5, [0.3] * 3, [1.0] * 3, [2.0] * 5]
+    mu = x0 + rng.normal(size=(12, 21)) * scale
+    basis = make_basis_set(mu, np.stack([np.diag(1 / scale ** 2)] * 12))
+    task = env.make_task(cfg, backend="native", threads=2)
+    return runner.make_experiment(
+        task, humanoid_action_sets(("DCOB", "GRID3"), cfg), basis,
+        nearest_bf_distances(basis, "l2"), cfg.learner, distance_norm="l2",
+        reference_offset=cfg.reference_offset, seeds=2, episodes=2)
+
+
+@pytest.mark.slow
+def test_runner_on_native_backend_chunks_exactly(tmp_path):
+    """A short crawl run of DCOB and GRID3 through the unchanged runner on the native backend;
+    chunks of 7 slots and one chunk of 200 give the same returns, bit for bit (the C state is
+    carried exactly), and the backend is in the run's metadata."""
+    from dcob_jax import runner
+
+    exp = _native_experiment()
+    assert exp.metadata["task_info"]["backend"] == "native"
+    res_a = runner.run(exp, slots_per_chunk=200, progress=False, compact=False)
+    res_b = runner.run(exp, slots_per_chunk=7, progress=False, compact=False)
+    assert res_a.info["complete"] and np.all(res_a.completed == 2)
+    assert np.all(np.isfinite(res_a.returns)) and not res_a.diverged.any()
+    np.testing.assert_array_equal(res_a.returns, res_b.returns)
+    np.testing.assert_array_equal(res_a.ep_len, res_b.ep_len)
+    assert np.all(res_a.ep_end & 2)  # the 0.1-s time limit, a truncation

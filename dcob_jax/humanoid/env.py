@@ -44,6 +44,7 @@ loops of the other worlds of a batch.
 from __future__ import annotations
 
 import math
+import warnings
 from typing import NamedTuple
 
 import jax
@@ -344,6 +345,12 @@ def make_task(cfg: HumanoidConfig, phys: hm.Physics | None = None, *, backend: s
         raise ValueError(f"backend: {backend!r}; allowed are {BACKENDS}")
     if backend == "native":
         return _make_native_task(cfg, threads)
+    if cfg.self_collision == "all" and jax.default_backend() == "cpu":
+        warnings.warn(
+            "humanoid: MJX-JAX with self_collision='all' on the CPU: XLA's CPU runtime was seen "
+            "to hang (all threads idle) running this model at 64 worlds on 2 cores; use "
+            "self_collision='pairs' (the default) or backend='native' for batched CPU runs",
+            RuntimeWarning, stacklevel=2)
     if phys is None:
         phys = hm.make_physics(cfg)
     mx, idx = phys.mjx_model, phys.idx
