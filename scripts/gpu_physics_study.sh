@@ -7,7 +7,8 @@
 #  2. native MuJoCo (the shared formulation, mujoco.rollout) on the host's cores: the whole
 #     grid {all, pairs} x {0.2, 0.5, 1 ms} x {Newton 10/10, 4/4} at 16 threads, 256 worlds,
 #     and the default setting at 1 and 8 threads;
-#  3. the native backend's whole task tick (callback + JAX task arithmetic) at 16 threads;
+#  3. the native backend's whole task tick (callback + JAX task arithmetic) at 16 threads, JAX
+#     on the CPU (the callback is host code; a GPU JAX would copy the batch every tick);
 #  4. XLA command buffers for MJX's loops at small batch: the same bare tick with XLA_FLAGS
 #     unset (XLA's default), --xla_gpu_enable_command_buffer= (off) and with WHILE and
 #     CONDITIONAL added (loops captured), at 1 and 64 worlds.
@@ -27,7 +28,7 @@ timeout ${T_NATIVE:-90} python3 humanoid_physics.py native --threads 16 --batch 
 timeout 40 python3 humanoid_physics.py native --threads 1,8 --batch 256 --ticks 10 --repeats 1 \
   --variants all_0.2ms_newton10,pairs_0.5ms_newton4 --out "$J" 2>&1 | f
 s "3. native task tick"
-timeout ${T_TASK:-60} python3 humanoid_physics.py task --threads 16 --batch 256 --ticks 20 \
+JAX_PLATFORMS=cpu timeout ${T_TASK:-60} python3 humanoid_physics.py task --threads 16 --batch 256 --ticks 20 \
   --repeats 2 --out "$J" 2>&1 | f
 s "4. command buffers"
 for cb in default off loops; do
