@@ -344,7 +344,7 @@ def test_native_agrees_with_mjx(task_name):
     np.testing.assert_array_equal(touch_n, touch_m)
     np.testing.assert_array_equal(term_n, term_m)
     assert not div_n.any() and not div_m.any()
-    assert np.abs(x_n[:, 5:10]).max() > 0.2  # the joints did move
+    assert np.abs(x_n[:, 5:10]).max() > 0.03  # the joints did move (τ = K_d/K_p = 0.32 s)
 
 
 # --------------------------------------------------------------------------------------------
