@@ -388,3 +388,31 @@ def test_runner_on_native_backend_chunks_exactly(tmp_path):
     np.testing.assert_array_equal(res_a.returns, res_b.returns)
     np.testing.assert_array_equal(res_a.ep_len, res_b.ep_len)
     assert np.all(res_a.ep_end & 2)  # the 0.1-s time limit, a truncation
+
+
+def test_action_plan_flags_come_from_the_specs():
+    """build_action_sets sets the plan's command flags from each spec (no callback into the
+    task); ActionPlan.mode is the Task.step code the tasks already read."""
+    from dcob_jax import action_sets as asets
+    from dcob_jax.ngnet import make_basis_set
+
+    basis = make_basis_set(np.zeros((2, 5)), np.stack([np.eye(5)] * 2))
+    st = asets.ActionStatics((0, 1, 2, 3, 4), None, 0.005, "l2", 1)
+    specs = [asets.DCOBSet((0.1,)), asets.GridSet(3, 0.2, 20),
+             asets.GridSet(3, 0.2, 20, uncontrolled="free"),
+             asets.GridSet(3, 0.2, 20, reference="per_tick", uncontrolled="free")]
+    bundle = asets.build_action_sets(specs, basis, np.ones(2), st, table_mode_of=lambda s: 99)
+    geom = asets.ActionData(jnp.zeros((2, 5)), jnp.ones(2), jnp.asarray(bundle.tables))
+    x, phi = jnp.zeros(5), jnp.array([0.5, 0.5])
+    modes = []
+    for i in range(4):
+        params = jax.tree.map(lambda a: jnp.asarray(a[i]), bundle.params)
+        plan = asets.plan_action(geom, params, st, x, phi, jnp.int32(0))
+        modes.append((bool(plan.direct), bool(plan.free_uncontrolled), bool(plan.own_reference),
+                      int(plan.mode)))
+    assert modes == [(False, False, False, 0), (False, False, False, 0), (False, True, False, 1),
+                     (False, True, True, 3)]
+    assert modes[3][3] == env.MODE_FREE | env.MODE_OWN_REFERENCE
+    radial = asets.build_action_sets([asets.RadialSet(4, 5)], basis, np.ones(2),
+                                     asets.ActionStatics((0, 1), None, 0.01, "l2", 1))
+    assert bool(radial.params.table_direct[0])
