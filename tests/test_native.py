@@ -295,7 +295,8 @@ def test_native_task_info_and_errors():
         env.make_task(humanoid_config("crawl", "paper"), backend="warp")
 
 
-def test_native_divergence_is_flagged_and_contained():
+def test_native_divergence_is_flagged_and_contained(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the blow-up's warning to ./MUJOCO_LOG.TXT
     task = _native_task("crawl")
     m = native.native_model(humanoid_config("crawl", "paper"))
     s0 = task.reset(None)
