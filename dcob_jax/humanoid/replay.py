@@ -1,0 +1,499 @@
+"""Replay a saved learner: the greedy motion of a learned θ on the humanoid (Figs. 7 and 9).
+
+Three pieces, usable apart:
+
+* the **saved-learner format** (:func:`save_theta`, :func:`load_theta`): one ``<stem>_theta.npz``
+  per run with every learner's θ (see :data:`THETA_FORMAT` below for the fields);
+* :func:`replay`: one world, θ fixed, the learner's own decision rule (``learner_loop``'s
+  ``_decide``, without the update) from the standing pose to the episode's end;
+* :func:`main`: ``python -m dcob_jax.humanoid.replay`` turns a saved θ into a snapshot strip,
+  a GIF and the trajectory (:mod:`dcob_jax.humanoid.render`).
+
+The decision rule is the learner's, function for function: at an action's end, φ(x) (eq. 3,
+:func:`dcob_jax.ngnet.features`), Q = θφ (eq. 1, :func:`dcob_jax.q_lambda.q_values`), an action
+among the valid ones (:func:`dcob_jax.action_sets.action_mask`), its plan at x
+(:func:`dcob_jax.action_sets.plan_action`: DCOB eqs. 4–12, grid eqs. 33–35) and, at every 5-ms
+tick, the command :func:`dcob_jax.action_sets.step_reference` handed to the task's ``step``.
+The episode ends as in learning (``humanoid.md`` §10.5): an end event (crawl return cutoff,
+fall, landing, time limit) only raises a flag, the action runs to its end, and the replay
+stops there.
+
+Greedy or not. The paper's Figs. 7 and 9 show "the acquired motion", i.e. what the learned θ
+does; the default here is greedy (a = argmax_a Q(x, a), the first maximum on ties, so θ = 0
+takes action 0). The learner itself acts by Boltzmann selection at the temperature τ of its
+schedule, which by the end of a run is small (crawl ``paper``: τ(2000) = 0.0017); with
+``greedy=False`` the replay samples from that policy at a given τ, seeded by ``seed``
+(its own PRNG stream, not the training run's).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import os
+import re
+import sys
+import time
+from typing import NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dcob_jax import action_sets as asets
+from dcob_jax import q_lambda
+from dcob_jax.dcob import nearest_bf_distances
+from dcob_jax.humanoid.config import HUMANOID_TASKS, HumanoidConfig
+from dcob_jax.learner.config import LearnerConfig
+from dcob_jax.ngnet import BasisSet, features, to_device
+
+# --------------------------------------------------------------------------------------------
+# The saved-learner format
+# --------------------------------------------------------------------------------------------
+
+THETA_FORMAT = "dcob_jax.theta/1"
+"""``<stem>_theta.npz`` (NumPy npz, compressed, no pickles), W learners of S action sets:
+
+=============  ================  ========================================================
+field          shape, dtype      meaning
+=============  ================  ========================================================
+format         () str            ``dcob_jax.theta/1``
+theta          (W, A_max, K) f4  θ of every learner at the end of its run (rows ≥ the set's
+                                 number of actions are padding)
+set_names      (S,) str          the run's action sets, e.g. DCOB, GRID3, GRID5
+set_index      (W,) int32        learner w's set: set_names[set_index[w]]
+seed           (W,) int64        learner w's seed
+num_actions    (S,) int32        actions of each set (≤ A_max)
+task           () str            'crawl' | 'jump'
+preset         () str            'paper' | 'skyai'
+bf_sha256      () str            SHA-256 of the basis file (.dat) the run used ('' unknown)
+hyper_index    (W,) int32        optional (default 0): learner w's hyperparameter setting
+n_eps          (W,) int32        optional (default -1: unknown): completed episodes
+config         () str            optional (default ''): JSON of the run's HumanoidConfig
+                                 (``presets.to_dict``), so a replay uses the run's physics
+=============  ================  ========================================================
+"""
+
+_SHA_RE = re.compile(r"^([0-9a-f]{64})?$")
+
+
+class SavedLearners(NamedTuple):
+    """The contents of a ``_theta.npz`` file (see :data:`THETA_FORMAT`)."""
+
+    theta: np.ndarray  # (W, A_max, K) float32
+    set_names: tuple[str, ...]
+    set_index: np.ndarray  # (W,) int32
+    seed: np.ndarray  # (W,) int64
+    num_actions: np.ndarray  # (S,) int32
+    task: str
+    preset: str
+    bf_sha256: str
+    hyper_index: np.ndarray  # (W,) int32
+    n_eps: np.ndarray  # (W,) int32, -1 unknown
+    config: dict | None  # the run's HumanoidConfig as a dict, None unknown
+    path: str
+
+    @property
+    def num_learners(self) -> int:
+        return int(self.theta.shape[0])
+
+    def learner_theta(self, w: int) -> np.ndarray:
+        """θ of learner w without padding: (num_actions of its set, K)."""
+        return self.theta[w, :int(self.num_actions[self.set_index[w]])]
+
+    def label(self, w: int) -> str:
+        return f"{self.set_names[self.set_index[w]]}_seed{int(self.seed[w])}"
+
+
+def _int_vector(name: str, v, length: int | None, where: str) -> np.ndarray:
+    arr = np.asarray(v)
+    if arr.ndim != 1 or (length is not None and arr.shape[0] != length):
+        want = f"({length},)" if length is not None else "(n,)"
+        raise ValueError(f"{where}: {name} has shape {arr.shape}; expected {want}")
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"{where}: {name} has dtype {arr.dtype}; expected integers")
+    return arr.astype(np.int64)
+
+
+def _check_learners(theta, set_names, set_index, seed, num_actions, task, preset, bf_sha256,
+                    hyper_index, n_eps, where: str):
+    theta = np.asarray(theta)
+    if theta.ndim != 3 or 0 in theta.shape:
+        raise ValueError(f"{where}: theta has shape {theta.shape}; expected (W, A_max, K), "
+                         f"all > 0")
+    if not np.issubdtype(theta.dtype, np.floating):
+        raise ValueError(f"{where}: theta has dtype {theta.dtype}; expected floats")
+    w, a_max, _ = theta.shape
+    names = tuple(str(n) for n in np.asarray(set_names).reshape(-1))
+    if not names or np.asarray(set_names).ndim != 1:
+        raise ValueError(f"{where}: set_names must be a non-empty list of action-set names")
+    if len(set(names)) != len(names):
+        raise ValueError(f"{where}: set_names has duplicates: {list(names)}")
+    set_index = _int_vector("set_index", set_index, w, where)
+    seed = _int_vector("seed", seed, w, where)
+    num_actions = _int_vector("num_actions", num_actions, len(names), where)
+    if np.any(set_index < 0) or np.any(set_index >= len(names)):
+        raise ValueError(f"{where}: set_index must lie in [0, {len(names)}); got "
+                         f"{sorted(set(set_index.tolist()))}")
+    if np.any(seed < 0):
+        raise ValueError(f"{where}: seed must be non-negative")
+    if np.any(num_actions < 1) or np.any(num_actions > a_max):
+        raise ValueError(f"{where}: num_actions {num_actions.tolist()} must lie in "
+                         f"[1, A_max = {a_max}]")
+    hyper_index = (np.zeros(w, np.int64) if hyper_index is None
+                   else _int_vector("hyper_index", hyper_index, w, where))
+    n_eps = (np.full(w, -1, np.int64) if n_eps is None else _int_vector("n_eps", n_eps, w, where))
+    keys = list(zip(set_index.tolist(), hyper_index.tolist(), seed.tolist()))
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"{where}: two learners share (action set, hyper_index, seed)")
+    for name, v in (("task", task), ("preset", preset), ("bf_sha256", bf_sha256)):
+        if not isinstance(v, str):
+            raise ValueError(f"{where}: {name} must be a string; got {v!r}")
+    if task not in HUMANOID_TASKS:
+        raise ValueError(f"{where}: task {task!r}; allowed are {HUMANOID_TASKS}")
+    if not preset:
+        raise ValueError(f"{where}: preset is empty")
+    if not _SHA_RE.match(bf_sha256):
+        raise ValueError(f"{where}: bf_sha256 {bf_sha256!r} is not 64 lower-case hex digits "
+                         f"(or '' for unknown)")
+    return (theta.astype(np.float32), names, set_index.astype(np.int32), seed,
+            num_actions.astype(np.int32), hyper_index.astype(np.int32), n_eps.astype(np.int32))
+
+
+def save_theta(path, theta, *, set_names: Sequence[str], set_index, seed, num_actions,
+               task: str, preset: str, bf_sha256: str, hyper_index=None, n_eps=None,
+               config: dict | HumanoidConfig | None = None) -> str:
+    """Write every learner's θ of a run to ``path`` (``<stem>_theta.npz``, :data:`THETA_FORMAT`).
+
+    theta (W, A_max, K), as the runner holds it (padded rows included); set_index, seed,
+    hyper_index, n_eps (W,); num_actions (S,). Checked first (a ValueError names the file and
+    the field); written to a temporary file and renamed, so a reader never sees half a file.
+    Returns the path.
+    """
+    path = os.fspath(path)
+    where = f"save_theta({path})"
+    if isinstance(config, HumanoidConfig):
+        config = dataclasses.asdict(config)
+    theta, names, set_index, seed, num_actions, hyper_index, n_eps = _check_learners(
+        theta, set_names, set_index, seed, num_actions, task, preset, bf_sha256, hyper_index,
+        n_eps, where)
+    config_json = "" if config is None else json.dumps(config, sort_keys=True)
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(
+        tmp, format=np.array(THETA_FORMAT), theta=theta, set_names=np.array(names),
+        set_index=set_index, seed=seed, num_actions=num_actions, task=np.array(task),
+        preset=np.array(preset), bf_sha256=np.array(bf_sha256), hyper_index=hyper_index,
+        n_eps=n_eps, config=np.array(config_json))
+    os.replace(tmp, path)
+    return path
+
+
+_REQUIRED = ("theta", "set_names", "set_index", "seed", "num_actions", "task", "preset",
+             "bf_sha256")
+
+
+def load_theta(path) -> SavedLearners:
+    """Read a ``_theta.npz`` file written by :func:`save_theta`; every problem is a ValueError
+    naming the file (missing, not an npz, a missing or malformed field)."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise ValueError(f"{path}: no such file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            fields = {k: z[k] for k in z.files}
+    except Exception as err:  # zipfile.BadZipFile, ValueError (pickled objects), OSError
+        raise ValueError(f"{path}: not a readable .npz file ({type(err).__name__}: {err})") from None
+    missing = [k for k in _REQUIRED if k not in fields]
+    if missing:
+        raise ValueError(f"{path}: not a saved-learner file: missing {', '.join(missing)}")
+    fmt = str(fields.get("format", THETA_FORMAT))
+    if fmt != THETA_FORMAT:
+        raise ValueError(f"{path}: format {fmt!r}; this version reads {THETA_FORMAT!r}")
+
+    def text(k):
+        v = fields[k]
+        if v.ndim != 0 or v.dtype.kind != "U":
+            raise ValueError(f"{path}: {k} must be a string; got {v.dtype} of shape {v.shape}")
+        return str(v)
+
+    theta, names, set_index, seed, num_actions, hyper_index, n_eps = _check_learners(
+        fields["theta"], fields["set_names"], fields["set_index"], fields["seed"],
+        fields["num_actions"], text("task"), text("preset"), text("bf_sha256"),
+        fields.get("hyper_index"), fields.get("n_eps"), path)
+    config = None
+    if "config" in fields and text("config"):
+        try:
+            config = json.loads(text("config"))
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: config is not valid JSON ({err})") from None
+    return SavedLearners(theta, names, set_index, seed, num_actions, text("task"),
+                         text("preset"), text("bf_sha256"), hyper_index, n_eps, config, path)
+
+
+def select_learner(saved: SavedLearners, *, learner: int | None = None,
+                   action_set: str | None = None, seed: int | None = None,
+                   hyper_index: int | None = None) -> int:
+    """The index w of one learner: by position (``learner``) or by action set and seed (and
+    hyperparameter setting where the run had several). Errors name the CLI flag."""
+    w = saved.num_learners
+    if learner is not None:
+        if action_set is not None or seed is not None:
+            raise ValueError("--learner: give either --learner or --action-set/--seed, not both")
+        if not 0 <= learner < w:
+            raise ValueError(f"--learner: {learner}; {saved.path} holds learners 0…{w - 1}")
+        return int(learner)
+    if action_set is None or seed is None:
+        raise ValueError("--learner: give --learner N, or --action-set NAME and --seed S")
+    name = action_set.strip().upper()
+    if name not in saved.set_names:
+        raise ValueError(f"--action-set: {action_set!r} is not in {saved.path}; it holds "
+                         f"{', '.join(saved.set_names)}")
+    hit = (np.asarray(saved.set_names)[saved.set_index] == name) & (saved.seed == seed)
+    if hyper_index is not None:
+        hit &= saved.hyper_index == hyper_index
+    idx = np.nonzero(hit)[0]
+    if idx.size == 0:
+        have = sorted(saved.seed[np.asarray(saved.set_names)[saved.set_index] == name].tolist())
+        raise ValueError(f"--seed: no {name} learner with seed {seed} in {saved.path}; its "
+                         f"seeds are {have}")
+    if idx.size > 1:
+        raise ValueError(f"--hyper-index: {idx.size} {name} learners with seed {seed} "
+                         f"(settings {saved.hyper_index[idx].tolist()}); choose one")
+    return int(idx[0])
+
+
+def config_from_dict(d: dict) -> HumanoidConfig:
+    """The HumanoidConfig of a ``presets.to_dict`` dict (the ``config`` field)."""
+    d = dict(d)
+    learner = LearnerConfig(**d.pop("learner"))
+    if "dcob_intervals" in d:
+        d["dcob_intervals"] = tuple(d["dcob_intervals"])
+    known = {f.name for f in dataclasses.fields(HumanoidConfig)}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ValueError(f"config: unknown HumanoidConfig fields {unknown}")
+    return HumanoidConfig(learner=learner, **d)
+
+
+def file_sha256(path) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
+# --------------------------------------------------------------------------------------------
+# Greedy replay
+# --------------------------------------------------------------------------------------------
+
+END_TERMINAL = "terminal"  # a task terminal event in the final action (cutoff, fall, landing)
+END_TRUNCATED = "truncated"  # the episode's time limit in the final action
+END_SECONDS = "seconds"  # the replay's own cap (``seconds``) stopped it, mid-action maybe
+END_DIVERGED = "diverged"  # the physics blew up
+
+
+class Trajectory(NamedTuple):
+    """One replayed episode, per 5-ms tick (T ticks; index 0 of time/qpos is the start).
+
+    time:         (T+1,) s, tick boundaries (time[t] is the state after t ticks)
+    qpos:         (T+1, nq) MuJoCo qpos at each boundary (render with any model of the robot)
+    action:       (T,) int32, the action running during tick t
+    reward:       (T,) the task's reward of tick t (25 physics steps)
+    terminal, truncated: (T,) bool, end events raised during tick t
+    action_start: (N,) int32, the tick at which each of the N actions started
+    action_index: (N,) int32, its index in the action set
+    action_ticks: (N,) int32, its planned duration N_n in ticks
+    q_value:      (N,) Q(x_n, a_n) of the choice
+    end:          why the replay stopped: END_TERMINAL, END_TRUNCATED, END_SECONDS, END_DIVERGED
+    episode_return: the sum of ``reward``
+    """
+
+    time: np.ndarray
+    qpos: np.ndarray
+    action: np.ndarray
+    reward: np.ndarray
+    terminal: np.ndarray
+    truncated: np.ndarray
+    action_start: np.ndarray
+    action_index: np.ndarray
+    action_ticks: np.ndarray
+    q_value: np.ndarray
+    end: str
+    episode_return: float
+
+    def save(self, path, **meta) -> str:
+        """Write as npz (``meta``: JSON-ready facts, stored as one JSON string)."""
+        arrays = {k: v for k, v in self._asdict().items() if isinstance(v, np.ndarray)}
+        np.savez_compressed(path, end=np.array(self.end),
+                            episode_return=np.float64(self.episode_return),
+                            meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
+        return os.fspath(path)
+
+
+class _Replay(NamedTuple):
+    """The replay's carry between ticks (one world)."""
+
+    env: object
+    plan: asets.ActionPlan
+    i: jnp.ndarray  # int32 ticks of the current action done
+    a: jnp.ndarray  # int32 the current action
+    q_a: jnp.ndarray  # its Q value at the choice
+    key: jnp.ndarray
+    term: jnp.ndarray  # bool, a terminal event since the episode start
+    trunc: jnp.ndarray  # bool, the time limit since the episode start
+
+
+def greedy_action(q, valid):
+    """argmax_a Q(x, a) over the valid actions, the first maximum on ties: (A,), (A,) → int32."""
+    return jnp.argmax(jnp.where(valid, q, -jnp.inf)).astype(jnp.int32)
+
+
+def _basis(bf) -> BasisSet:
+    if isinstance(bf, BasisSet):
+        return bf
+    from dcob_jax.ngnet_file import load_ngnet
+
+    return load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
+
+
+def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str = "native",
+                greedy: bool = True, tau: float | None = None, phys=None):
+    """Build the replay of one learner: returns ``(start, tick, info)``.
+
+    ``start(key) -> carry``: the standing pose and the first action, chosen at t = 0.
+    ``tick(carry) -> (carry, out)``: one 5-ms tick of the current action, then, if the action
+    has run its N ticks and the episode goes on, the next decision at the new state. Both jitted.
+    ``out`` holds qpos after the tick, the reward and events of the tick, ``ended`` (the action
+    ended), ``final`` (the episode ended with it: an end event in it), the new action and its
+    duration. theta: (A, K) with A ≥ the set's number of actions (padding rows are ignored).
+    """
+    from dcob_jax.experiments import humanoid_action_sets
+    from dcob_jax.humanoid import env as henv
+
+    if greedy is False and (tau is None or not tau > 0):
+        raise ValueError(f"tau: {tau!r}; Boltzmann replay (greedy=False) needs a temperature > 0")
+    basis = _basis(bf)
+    theta = np.asarray(theta, np.float32)
+    specs = humanoid_action_sets([action_set], cfg)
+    n_act = asets.num_actions(specs[0], basis.num_units)
+    if theta.ndim != 2 or theta.shape[1] != basis.num_units or theta.shape[0] < n_act:
+        raise ValueError(f"theta: shape {theta.shape}; {specs[0].name} on this basis set "
+                         f"({basis.num_units} units) needs ({n_act}, {basis.num_units}) "
+                         f"(more rows allowed: padding)")
+    theta = jnp.asarray(theta[:n_act])
+    task = henv.make_task(cfg, phys, backend=backend)
+    d_n = nearest_bf_distances(basis, "l2")
+    statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, "l2", cfg.reference_offset)
+    bundle = asets.build_action_sets(specs, basis, d_n, statics)
+    dtype = jnp.float32
+    params = asets.ActionSetParams(*(
+        jnp.asarray(v[0], dtype) if np.issubdtype(np.asarray(v).dtype, np.floating)
+        else jnp.asarray(v[0]) for v in bundle.params))
+    dev = to_device(basis, dtype)
+    geom = asets.ActionData(dev.mu, jnp.asarray(d_n, dtype), jnp.asarray(bundle.tables, dtype))
+    c_p = jnp.asarray(statics.c_p)
+
+    def decide(env, key):
+        """The learner's selection at x (learner_loop._decide steps 1–2) and the plan."""
+        x = task.observe(env)
+        phi = features(dev, x)
+        q = q_lambda.q_values(theta, phi)
+        valid = asets.action_mask(params, n_act)
+        if greedy:
+            a = greedy_action(q, valid)
+        else:
+            a = q_lambda.boltzmann_sample(key, q, jnp.asarray(tau, dtype), valid)
+        plan = asets.plan_action(geom, params, statics, x, phi, a)
+        return task.begin_action(env), plan, a, q[a]
+
+    @jax.jit
+    def start(key):
+        key, k_act = jax.random.split(key)
+        env, plan, a, q_a = decide(task.reset(None), k_act)
+        false = jnp.zeros((), bool)
+        return _Replay(env, plan, jnp.zeros((), jnp.int32), a, q_a, key, false, false)
+
+    @jax.jit
+    def tick(c: _Replay):
+        q_now = task.observe(c.env)[c_p]
+        ref = asets.step_reference(c.plan, c.i, q_now, statics.dt, statics.reference_offset)
+        env, out = task.step(c.env, ref, c.plan.mode)
+        i = c.i + 1
+        term, trunc = c.term | out.terminal, c.trunc | out.truncated
+        ended = i >= c.plan.n_steps
+        final = ended & (term | trunc)
+        key, k_act = jax.random.split(c.key)
+        env_n, plan_n, a_n, q_n = decide(env, k_act)
+        take = ended & ~final
+        pick = lambda u, v: jax.tree.map(lambda p, q: jnp.where(take, p, q), u, v)  # noqa: E731
+        new = _Replay(pick(env_n, env), pick(plan_n, c.plan), jnp.where(take, 0, i),
+                      jnp.where(take, a_n, c.a), jnp.where(take, q_n, c.q_a), key, term, trunc)
+        rec = dict(qpos=env.data.qpos, reward=out.reward, terminal=out.terminal,
+                   truncated=out.truncated, diverged=out.diverged, ended=ended, final=final,
+                   a_next=new.a, n_next=new.plan.n_steps, q_next=new.q_a)
+        return new, rec
+
+    info = dict(action_set=specs[0].name, num_actions=n_act, num_bfs=basis.num_units,
+                backend=backend, greedy=bool(greedy), tau=None if greedy else float(tau),
+                max_action_ticks=bundle.max_steps, tick_s=task.dt,
+                time_limit_ticks=task.max_episode_steps, task_info=task.info)
+    return start, tick, info
+
+
+def replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, seed: int = 0,
+           seconds: float | None = None, backend: str = "native", greedy: bool = True,
+           tau: float | None = None, phys=None) -> tuple[Trajectory, dict]:
+    """Run one episode of a fixed θ (A, K) on the humanoid and record it (see the module doc).
+
+    cfg: the task and physics (use the run's own); action_set: 'DCOB', 'GRID3', …; bf: the
+    run's basis file (.dat) or a BasisSet; seed: the PRNG seed of Boltzmann selection
+    (``greedy=False`` at temperature ``tau``; unused when greedy); seconds: stop after this much
+    simulated time even mid-action (None: at the episode's end, deferred to the action's end,
+    at most the time limit plus one action); backend: 'native' (C MuJoCo, compiles in seconds)
+    or 'mjx' (MJX-JAX, a minute or two to compile on a CPU). Returns (trajectory, info).
+    """
+    if seconds is not None and not (isinstance(seconds, (int, float)) and seconds > 0):
+        raise ValueError(f"seconds: {seconds!r}; expected a positive number or None")
+    t0 = time.perf_counter()
+    start, tick, info = make_replay(cfg, theta=theta, action_set=action_set, bf=bf,
+                                    backend=backend, greedy=greedy, tau=tau, phys=phys)
+    dt = info["tick_s"]
+    bound = info["time_limit_ticks"] + info["max_action_ticks"] + 1
+    limit = bound if seconds is None else min(bound, int(round(seconds / dt)))
+    c = start(jax.random.PRNGKey(seed))
+    qpos = [np.asarray(c.env.data.qpos)]
+    starts, acts, ticks, qs = [0], [int(c.a)], [int(c.plan.n_steps)], [float(c.q_a)]
+    action, reward, term, trunc = [], [], [], []
+    end = END_SECONDS
+    t_build = time.perf_counter() - t0
+    for t in range(limit):
+        running = acts[-1]
+        c, rec = tick(c)
+        rec = jax.device_get(rec)
+        qpos.append(np.asarray(rec["qpos"]))
+        action.append(running)
+        reward.append(float(rec["reward"]))
+        term.append(bool(rec["terminal"]))
+        trunc.append(bool(rec["truncated"]))
+        if rec["diverged"]:
+            end = END_DIVERGED
+            break
+        if rec["final"]:
+            end = END_TERMINAL if any(term) else END_TRUNCATED
+            break
+        if rec["ended"] and t + 1 < limit:
+            starts.append(t + 1)
+            acts.append(int(rec["a_next"]))
+            ticks.append(int(rec["n_next"]))
+            qs.append(float(rec["q_next"]))
+    n = len(action)
+    traj = Trajectory(
+        time=np.arange(n + 1) * dt, qpos=np.stack(qpos), action=np.asarray(action, np.int32),
+        reward=np.asarray(reward), terminal=np.asarray(term), truncated=np.asarray(trunc),
+        action_start=np.asarray(starts, np.int32), action_index=np.asarray(acts, np.int32),
+        action_ticks=np.asarray(ticks, np.int32), q_value=np.asarray(qs), end=end,
+        episode_return=float(np.sum(reward)))
+    info = dict(info, seed=int(seed), seconds=seconds, ticks=n, simulated_s=n * dt,
+                actions=len(acts), end=end, episode_return=traj.episode_return,
+                build_s=round(t_build, 3), wall_s=round(time.perf_counter() - t0, 3))
+    return traj, info
