@@ -497,3 +497,209 @@ def replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, seed: int = 0,
                 actions=len(acts), end=end, episode_return=traj.episode_return,
                 build_s=round(t_build, 3), wall_s=round(time.perf_counter() - t0, 3))
     return traj, info
+
+
+# --------------------------------------------------------------------------------------------
+# The command line
+# --------------------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m dcob_jax.humanoid.replay",
+        description="Replay a saved learner's θ on the humanoid (greedy by default) and write "
+                    "<out>/<name>_strip.png, <out>/<name>.gif and <out>/<name>_trajectory.npz; "
+                    "one JSON line on stdout says what was run.")
+    src = p.add_argument_group("what to replay")
+    src.add_argument("--theta", help="a saved-learner file <stem>_theta.npz")
+    src.add_argument("--learner", type=int, help="the learner's position in the file")
+    src.add_argument("--action-set", help="select the learner by action set (with --seed)")
+    src.add_argument("--seed", type=int, help="select the learner by seed (with --action-set)")
+    src.add_argument("--hyper-index", type=int, help="where the run had several settings")
+    src.add_argument("--bf", help="the run's basis file (.dat); default: the shipped set of the "
+                                  "run's preset; its SHA-256 must match the file's bf_sha256")
+    src.add_argument("--trajectory", help="render a saved <name>_trajectory.npz instead of "
+                                          "replaying (no --theta)")
+    run = p.add_argument_group("the replay")
+    run.add_argument("--seconds", type=float, help="stop after this much simulated time "
+                                                   "(default: at the episode's end)")
+    run.add_argument("--backend", default="native", help="native (default) | mjx")
+    run.add_argument("--policy", default="greedy", help="greedy (default) | boltzmann")
+    run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the run's "
+                                               "schedule at the learner's final episode count)")
+    run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
+    out = p.add_argument_group("output")
+    out.add_argument("--out", required=True, help="output directory (created)")
+    out.add_argument("--name", help="file stem (default: <ACTIONSET>_seed<S>)")
+    out.add_argument("--fps", type=float, default=20.0, help="GIF frames per second of "
+                                                             "simulated time (default 20)")
+    out.add_argument("--width", type=int, default=320)
+    out.add_argument("--height", type=int, default=240)
+    out.add_argument("--snapshots", type=int, default=8, help="pictures in the strip")
+    out.add_argument("--rows", type=int, default=1, help="rows of the strip")
+    out.add_argument("--no-render", action="store_true",
+                     help="write the trajectory only (render elsewhere with --trajectory)")
+    return p
+
+
+def _fail(msg: str):
+    raise SystemExit(f"error: {msg}")
+
+
+def _validate(a) -> None:
+    """Every flag checked before any model is built (one-line errors naming the flag)."""
+    if (a.theta is None) == (a.trajectory is None):
+        _fail("--theta: give --theta FILE (replay) or --trajectory FILE (render only)")
+    for flag in ("theta", "trajectory", "bf"):
+        v = getattr(a, flag)
+        if v is not None and not os.path.isfile(v):
+            _fail(f"--{flag}: {v!r} is not a file")
+    if a.trajectory is not None:
+        extra = [f for f in ("learner", "action_set", "seed", "hyper_index", "bf", "seconds",
+                             "tau") if getattr(a, f) is not None]
+        if extra:
+            _fail(f"--{extra[0].replace('_', '-')}: not used with --trajectory")
+        if a.no_render:
+            _fail("--no-render: nothing to do with --trajectory")
+    if a.backend not in ("native", "mjx"):
+        _fail(f"--backend: {a.backend!r}; allowed are native, mjx")
+    if a.policy not in ("greedy", "boltzmann"):
+        _fail(f"--policy: {a.policy!r}; allowed are greedy, boltzmann")
+    if a.tau is not None and (a.policy != "boltzmann" or not a.tau > 0):
+        _fail(f"--tau: {a.tau}; needs --policy boltzmann and a value > 0")
+    if a.seconds is not None and not a.seconds > 0:
+        _fail(f"--seconds: {a.seconds}; expected > 0")
+    if a.learner is not None and a.learner < 0:
+        _fail(f"--learner: {a.learner}; expected >= 0")
+    if not 0 < a.fps <= 200:
+        _fail(f"--fps: {a.fps}; expected in (0, 200]")
+    for flag, lo, hi in (("width", 16, 1280), ("height", 16, 960), ("snapshots", 1, 64),
+                         ("rows", 1, 16)):
+        v = getattr(a, flag)
+        if not lo <= v <= hi:
+            _fail(f"--{flag}: {v}; expected {lo}…{hi}")
+    if a.name is not None and not re.match(r"^[A-Za-z0-9_.\-]+$", a.name):
+        _fail(f"--name: {a.name!r}; use letters, digits, '_', '-', '.'")
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        _fail(f"--out: {a.out!r} exists and is not a directory")
+
+
+def _prepare(a):
+    """Load and cross-check the saved learner, the config and the basis file (no physics)."""
+    try:
+        saved = load_theta(a.theta)
+    except ValueError as err:
+        _fail(f"--theta: {err}")
+    try:
+        w = select_learner(saved, learner=a.learner, action_set=a.action_set, seed=a.seed,
+                           hyper_index=a.hyper_index)
+    except ValueError as err:
+        _fail(str(err))
+    from dcob_jax.presets import humanoid_config
+
+    try:
+        cfg = (config_from_dict(saved.config) if saved.config is not None
+               else humanoid_config(saved.task, saved.preset))
+    except (ValueError, TypeError, KeyError) as err:
+        _fail(f"--theta: {a.theta}: its config does not build: {err}")
+    if cfg.task != saved.task:
+        _fail(f"--theta: {a.theta}: config task {cfg.task!r} differs from task {saved.task!r}")
+    bf = a.bf
+    if bf is None:
+        from dcob_jax.experiments import default_humanoid_bf
+
+        try:
+            bf = default_humanoid_bf(cfg.preset)
+        except ValueError as err:
+            _fail(f"--bf: {err}")
+    sha = file_sha256(bf)
+    if saved.bf_sha256 and sha != saved.bf_sha256:
+        _fail(f"--bf: {bf} has SHA-256 {sha[:12]}…; the run used {saved.bf_sha256[:12]}… "
+              f"(pass the run's basis file)")
+    try:
+        basis = _basis(bf)
+    except (ValueError, OSError) as err:
+        _fail(f"--bf: {err}")
+    theta = saved.learner_theta(w)
+    if theta.shape[1] != basis.num_units:
+        _fail(f"--bf: {bf} has {basis.num_units} units; the learner's θ has {theta.shape[1]}")
+    tau = a.tau
+    if a.policy == "boltzmann" and tau is None:
+        if saved.n_eps[w] < 0 or int(saved.hyper_index[w]) != 0 or saved.config is None:
+            _fail("--tau: the file does not say the learner's final temperature (no n_eps or "
+                  "config, or a hyperparameter sweep); give --tau")
+        tau = float(q_lambda.temperature(cfg.learner.hyper(), float(saved.n_eps[w])))
+    return saved, w, cfg, bf, sha, basis, theta, tau
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m dcob_jax.humanoid.replay``: see ``--help``."""
+    a = _parser().parse_args(argv)
+    _validate(a)
+    t0 = time.perf_counter()
+    report = dict(command="replay")
+    if a.trajectory is not None:
+        try:
+            with np.load(a.trajectory, allow_pickle=False) as z:
+                qpos, times = z["qpos"], z["time"]
+                meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
+        except Exception as err:
+            _fail(f"--trajectory: {a.trajectory}: not a trajectory file ({err})")
+        task = meta.get("task", "crawl")
+        name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
+            "_trajectory")
+        report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
+    else:
+        saved, w, cfg, bf, sha, basis, theta, tau = _prepare(a)
+        name = a.name or saved.label(w)
+        task = cfg.task
+        os.makedirs(a.out, exist_ok=True)
+        traj, info = replay(cfg, theta=theta, action_set=saved.set_names[saved.set_index[w]],
+                            bf=basis, seed=a.policy_seed, seconds=a.seconds, backend=a.backend,
+                            greedy=a.policy == "greedy", tau=tau)
+        meta = dict(theta=os.path.abspath(a.theta), learner=w, label=saved.label(w),
+                    set_name=info["action_set"], learner_seed=int(saved.seed[w]),
+                    hyper_index=int(saved.hyper_index[w]), n_eps=int(saved.n_eps[w]),
+                    task=cfg.task, preset=cfg.preset, bf=os.path.abspath(bf), bf_sha256=sha,
+                    backend=a.backend, policy=a.policy, tau=tau, policy_seed=a.policy_seed,
+                    seconds=a.seconds, ticks=info["ticks"], simulated_s=info["simulated_s"],
+                    actions=info["actions"], end=info["end"],
+                    episode_return=info["episode_return"], replay_wall_s=info["wall_s"])
+        path = os.path.join(a.out, f"{name}_trajectory.npz")
+        traj.save(path, **meta)
+        qpos, times = traj.qpos, traj.time
+        report.update(meta, trajectory=path)
+    if not a.no_render:
+        from dcob_jax.humanoid import render
+
+        os.makedirs(a.out, exist_ok=True)
+        tick_s = float(times[1] - times[0]) if len(times) > 1 else 0.005
+        every = max(1, int(round(1.0 / (a.fps * tick_s))))
+        pick = np.arange(0, len(times), every)
+        if pick[-1] != len(times) - 1:
+            pick = np.append(pick, len(times) - 1)
+        t1 = time.perf_counter()
+        try:
+            frames = render.render_frames(render.render_model(), qpos[pick], width=a.width,
+                                          height=a.height, camera=render.default_camera(task))
+        except render.RenderUnavailable as err:
+            _fail(f"rendering: {err} (the trajectory is written; set MUJOCO_GL=egl or osmesa "
+                  f"and render it with --trajectory)")
+        strip = os.path.join(a.out, f"{name}_strip.png")
+        gif = os.path.join(a.out, f"{name}.gif")
+        title = (f"{report.get('set_name', '')} {task}, seed {report.get('learner_seed', '')}"
+                 if "set_name" in report else name)
+        shown = render.snapshot_strip(frames, times[pick], strip, count=a.snapshots,
+                                      rows=a.rows, title=title)
+        render.write_gif(frames, gif, fps=1.0 / (every * tick_s))
+        report.update(strip=strip, gif=gif, frames=int(len(pick)),
+                      snapshot_times=[round(float(t), 3) for t in times[pick][shown]],
+                      gif_fps=round(1.0 / (every * tick_s), 3),
+                      render_wall_s=round(time.perf_counter() - t1, 3))
+    report["wall_s"] = round(time.perf_counter() - t0, 3)
+    print(json.dumps(report, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
