@@ -14,6 +14,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 from dcob_jax import action_sets as asets  # noqa: E402
@@ -221,6 +222,21 @@ def test_replay_episode_end_is_deferred(cfg, basis):
     short = humanoid_config("crawl", "paper", crawl_time_limit_s=0.11)
     traj, info = rp.replay(short, theta=th, action_set="GRID3", bf=basis)
     assert traj.end == rp.END_TRUNCATED and info["ticks"] == 40 and traj.truncated[21]
+
+
+def test_replay_boltzmann(cfg, basis):
+    """greedy=False samples the learner's Boltzmann policy: at a tiny τ it is the greedy choice;
+    at a large τ the choice depends on the seed (and repeats for the same seed)."""
+    rng = np.random.default_rng(0)
+    th = rng.normal(size=(606, basis.num_units)).astype(np.float32)
+    a_greedy, _ = _argmax_first_action(cfg, basis, th, "DCOB")
+    start, _, _ = rp.make_replay(cfg, theta=th, action_set="DCOB", bf=basis, greedy=False,
+                                 tau=1e-6)
+    assert int(start(jax.random.PRNGKey(0)).a) == a_greedy
+    start, _, _ = rp.make_replay(cfg, theta=th, action_set="DCOB", bf=basis, greedy=False,
+                                 tau=1e3)
+    first = [int(start(jax.random.PRNGKey(s)).a) for s in (0, 1, 2, 0)]
+    assert first[0] == first[3] and len(set(first[:3])) > 1
 
 
 def test_replay_checks_inputs(cfg, basis):

@@ -204,7 +204,8 @@ def load_theta(path) -> SavedLearners:
         with np.load(path, allow_pickle=False) as z:
             fields = {k: z[k] for k in z.files}
     except Exception as err:  # zipfile.BadZipFile, ValueError (pickled objects), OSError
-        raise ValueError(f"{path}: not a readable .npz file ({type(err).__name__}: {err})") from None
+        raise ValueError(f"{path}: not a readable .npz file "
+                         f"({type(err).__name__}: {err})") from None
     missing = [k for k in _REQUIRED if k not in fields]
     if missing:
         raise ValueError(f"{path}: not a saved-learner file: missing {', '.join(missing)}")
