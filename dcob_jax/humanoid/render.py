@@ -208,10 +208,13 @@ def snapshot_indices(num_frames: int, count: int = 8) -> np.ndarray:
 
 
 def snapshot_strip(frames, times, path, *, count: int = 8, rows: int = 1,
-                   title: str | None = None, dpi: int = 150) -> np.ndarray:
-    """A PNG of ``count`` evenly spaced snapshots with their times under each, in ``rows``
-    rows, read left to right (the layout of the paper's Figs. 7 and 9). frames (F, H, W, 3),
-    times (F,) in seconds. Returns the indices of the frames shown."""
+                   title: str | None = None, notes=None, dpi: int = 150) -> np.ndarray:
+    """A PNG of ``count`` evenly spaced snapshots, numbered, with their times under each, in
+    ``rows`` rows read left to right (the layout of the paper's Figs. 7 and 9).
+
+    frames (F, H, W, 3); times (F,) in seconds; notes: optional (F,) strings added under the
+    time (e.g. the torso's x, since the camera follows the robot). Returns the indices shown.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -223,23 +226,28 @@ def snapshot_strip(frames, times, path, *, count: int = 8, rows: int = 1,
         raise ValueError(f"frames: shape {frames.shape}; expected (F, H, W, 3)")
     if times.shape != (frames.shape[0],):
         raise ValueError(f"times: shape {times.shape}; expected ({frames.shape[0]},)")
+    if notes is not None and len(notes) != frames.shape[0]:
+        raise ValueError(f"notes: {len(notes)} entries; expected {frames.shape[0]}")
     idx = snapshot_indices(frames.shape[0], count)
     rows = max(1, min(rows, len(idx)))
     cols = -(-len(idx) // rows)
     h, w = frames.shape[1:3]
     panel_w = 1.6
-    fig, axes = plt.subplots(rows, cols, figsize=(panel_w * cols, panel_w * h / w * rows + 0.35
-                                                  * rows + (0.3 if title else 0.0)),
-                             squeeze=False)
+    label_h = 0.45 if notes is not None else 0.3
+    fig_h = rows * (panel_w * h / w + label_h) + (0.3 if title else 0.05)
+    fig, axes = plt.subplots(rows, cols, figsize=(panel_w * cols, fig_h), squeeze=False,
+                             layout="compressed")
     for ax in axes.ravel():
         ax.axis("off")
     for n, i in enumerate(idx):
         ax = axes[n // cols, n % cols]
         ax.imshow(frames[i])
-        ax.set_title(f"({n + 1}) t = {times[i]:.2f} s", fontsize=8, y=-0.2, pad=0)
+        label = f"({n + 1}) t = {times[i]:.2f} s"
+        if notes is not None:
+            label += f"\n{notes[i]}"
+        ax.set_title(label, fontsize=7, y=0.0, pad=-3, va="top")
     if title:
         fig.suptitle(title, fontsize=9)
-    fig.tight_layout(pad=0.3, w_pad=0.2, h_pad=0.6)
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return idx

@@ -671,7 +671,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         qpos, times = traj.qpos, traj.time
         report.update(meta, trajectory=path)
     if not a.no_render:
-        from dcob_jax.humanoid import render
+        from dcob_jax.humanoid import model as hm, render
 
         os.makedirs(a.out, exist_ok=True)
         tick_s = float(times[1] - times[0]) if len(times) > 1 else 0.005
@@ -680,18 +680,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         if pick[-1] != len(times) - 1:
             pick = np.append(pick, len(times) - 1)
         t1 = time.perf_counter()
+        m = render.render_model()
         try:
-            frames = render.render_frames(render.render_model(), qpos[pick], width=a.width,
-                                          height=a.height, camera=render.default_camera(task))
+            frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
+                                          camera=render.default_camera(task))
         except render.RenderUnavailable as err:
             _fail(f"rendering: {err} (the trajectory is written; set MUJOCO_GL=egl or osmesa "
                   f"and render it with --trajectory)")
         strip = os.path.join(a.out, f"{name}_strip.png")
         gif = os.path.join(a.out, f"{name}.gif")
-        title = (f"{report.get('set_name', '')} {task}, seed {report.get('learner_seed', '')}"
-                 if "set_name" in report else name)
+        title = (f"{meta['set_name']} {task}, seed {meta['learner_seed']}, "
+                 f"{meta['policy']} ({meta['end']} at {meta['simulated_s']:.2f} s, "
+                 f"return {meta['episode_return']:.2f})" if "set_name" in meta else name)
+        # the camera follows the robot: say how far it got (crawl) or how high it is (jump)
+        r0 = int(m.jnt_qposadr[m.joint(hm.ROOT_JOINT).id])
+        notes = ([f"z = {z:.3f} m" for z in qpos[pick, r0 + 2]] if task == "jump"
+                 else [f"x = {x:+.3f} m" for x in qpos[pick, r0]])
         shown = render.snapshot_strip(frames, times[pick], strip, count=a.snapshots,
-                                      rows=a.rows, title=title)
+                                      rows=a.rows, title=title, notes=notes)
         render.write_gif(frames, gif, fps=1.0 / (every * tick_s))
         report.update(strip=strip, gif=gif, frames=int(len(pick)),
                       snapshot_times=[round(float(t), 3) for t in times[pick][shown]],
