@@ -86,7 +86,7 @@ def test_save_load_round_trip(tmp_path, cfg):
     ("set_index", [0, 0, 1, 2], "set_index must lie"),
     ("seed", [0, 5, 0], "seed has shape"),
     ("num_actions", [6, 8], "num_actions"),
-    ("task", "walk", "task 'walk'"),
+    ("task", "", "task is empty"),
     ("bf_sha256", "xyz", "bf_sha256"),
     ("seed", [0, 0, 0, 5], "share"),
 ])
@@ -245,6 +245,10 @@ def test_replay_checks_inputs(cfg, basis):
     with pytest.raises(ValueError, match="tau"):
         rp.replay(cfg, theta=np.zeros((606, basis.num_units)), action_set="DCOB", bf=basis,
                   greedy=False)
+    bad = np.zeros((606, basis.num_units))
+    bad[3, 4] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        rp.replay(cfg, theta=bad, action_set="DCOB", bf=basis)
     with pytest.raises(ValueError, match="action_sets"):
         rp.replay(cfg, theta=np.zeros((606, basis.num_units)), action_set="R3", bf=basis)
 

@@ -66,7 +66,8 @@ set_names      (S,) str          the run's action sets, e.g. DCOB, GRID3, GRID5
 set_index      (W,) int32        learner w's set: set_names[set_index[w]]
 seed           (W,) int64        learner w's seed
 num_actions    (S,) int32        actions of each set (≤ A_max)
-task           () str            'crawl' | 'jump'
+task           () str            the task: 'crawl' | 'jump' (replayable here), or another
+                                 task's name (navigation runs may use the format too)
 preset         () str            'paper' | 'skyai'
 bf_sha256      () str            SHA-256 of the basis file (.dat) the run used ('' unknown)
 hyper_index    (W,) int32        optional (default 0): learner w's hyperparameter setting
@@ -151,8 +152,8 @@ def _check_learners(theta, set_names, set_index, seed, num_actions, task, preset
     for name, v in (("task", task), ("preset", preset), ("bf_sha256", bf_sha256)):
         if not isinstance(v, str):
             raise ValueError(f"{where}: {name} must be a string; got {v!r}")
-    if task not in HUMANOID_TASKS:
-        raise ValueError(f"{where}: task {task!r}; allowed are {HUMANOID_TASKS}")
+    if not task:
+        raise ValueError(f"{where}: task is empty")
     if not preset:
         raise ValueError(f"{where}: preset is empty")
     if not _SHA_RE.match(bf_sha256):
@@ -375,6 +376,8 @@ def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str
         raise ValueError(f"tau: {tau!r}; Boltzmann replay (greedy=False) needs a temperature > 0")
     basis = _basis(bf)
     theta = np.asarray(theta, np.float32)
+    if not np.all(np.isfinite(theta)):
+        raise ValueError("theta: non-finite entries (a diverged learner?)")
     specs = humanoid_action_sets([action_set], cfg)
     n_act = asets.num_actions(specs[0], basis.num_units)
     if theta.ndim != 2 or theta.shape[1] != basis.num_units or theta.shape[0] < n_act:
@@ -591,6 +594,9 @@ def _prepare(a):
         saved = load_theta(a.theta)
     except ValueError as err:
         _fail(f"--theta: {err}")
+    if saved.task not in HUMANOID_TASKS:
+        _fail(f"--theta: {a.theta}: task {saved.task!r} is not a humanoid task "
+              f"{HUMANOID_TASKS}")
     try:
         w = select_learner(saved, learner=a.learner, action_set=a.action_set, seed=a.seed,
                            hyper_index=a.hyper_index)
