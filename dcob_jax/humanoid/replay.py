@@ -639,10 +639,26 @@ def _prepare(a):
     return saved, w, cfg, bf, sha, basis, theta, tau
 
 
+def _jax_setup() -> None:
+    """As the other command-line tools: the learner's CPU numerics (the AVX cap, so a replay
+    rounds like the run; ``DCOB_JAX_CPU_FMA=1`` keeps FMA) and the compilation cache
+    (``DCOB_JAX_CACHE``; off with ``0``), before the first JAX computation."""
+    if not os.environ.get("DCOB_JAX_CPU_FMA"):
+        from dcob_jax.numerics import cpu_batch_invariance
+
+        cpu_batch_invariance()
+    path = os.environ.get("DCOB_JAX_CACHE",
+                          os.path.join(os.path.expanduser("~"), ".cache", "dcob_jax", "xla"))
+    if path.lower() not in ("", "0", "off", "none"):
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m dcob_jax.humanoid.replay``: see ``--help``."""
     a = _parser().parse_args(argv)
     _validate(a)
+    _jax_setup()
     t0 = time.perf_counter()
     report = dict(command="replay")
     if a.trajectory is not None:
