@@ -279,5 +279,5 @@ def default_camera(task: str) -> SideCamera:
     """The side view per task: the crawl close and low; the jump wider, to keep the head in
     the picture at the top of a jump."""
     if task == "jump":
-        return SideCamera(distance=0.85, elevation=-6.0, lookat=(0.0, 0.0, 0.2))
+        return SideCamera(distance=0.75, elevation=-6.0, lookat=(0.0, 0.0, 0.18))
     return SideCamera()

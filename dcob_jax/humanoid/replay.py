@@ -716,8 +716,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                  f"return {meta['episode_return']:.2f})" if "set_name" in meta else name)
         # the camera follows the robot: say how far it got (crawl) or how high it is (jump)
         r0 = int(m.jnt_qposadr[m.joint(hm.ROOT_JOINT).id])
-        notes = ([f"z = {z:.3f} m" for z in qpos[pick, r0 + 2]] if task == "jump"
-                 else [f"x = {x:+.3f} m" for x in qpos[pick, r0]])
+        notes = ([f"torso z = {z:.3f} m" for z in qpos[pick, r0 + 2]] if task == "jump"
+                 else [f"torso x = {x:+.3f} m" for x in qpos[pick, r0]])
         shown = render.snapshot_strip(frames, times[pick], strip, count=a.snapshots,
                                       rows=a.rows, title=title, notes=notes)
         render.write_gif(frames, gif, fps=1.0 / (every * tick_s))
