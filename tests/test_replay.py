@@ -230,12 +230,10 @@ def test_replay_boltzmann(cfg, basis):
     rng = np.random.default_rng(0)
     th = rng.normal(size=(606, basis.num_units)).astype(np.float32)
     a_greedy, _ = _argmax_first_action(cfg, basis, th, "DCOB")
-    start, _, _ = rp.make_replay(cfg, theta=th, action_set="DCOB", bf=basis, greedy=False,
-                                 tau=1e-6)
-    assert int(start(jax.random.PRNGKey(0)).a) == a_greedy
-    start, _, _ = rp.make_replay(cfg, theta=th, action_set="DCOB", bf=basis, greedy=False,
-                                 tau=1e3)
-    first = [int(start(jax.random.PRNGKey(s)).a) for s in (0, 1, 2, 0)]
+    start, _, _ = rp.make_replay(cfg, action_set="DCOB", bf=basis, greedy=False, tau=1e-6)
+    assert int(start(jax.random.PRNGKey(0), th).a) == a_greedy
+    start, _, _ = rp.make_replay(cfg, action_set="DCOB", bf=basis, greedy=False, tau=1e3)
+    first = [int(start(jax.random.PRNGKey(s), th).a) for s in (0, 1, 2, 0)]
     assert first[0] == first[3] and len(set(first[:3])) > 1
 
 
@@ -316,12 +314,13 @@ def test_snapshot_indices():
 
 @pytest.fixture(scope="module")
 def saved_file(tmp_path_factory, cfg, basis):
-    th = np.zeros((2, 606, basis.num_units), np.float32)
+    th = np.zeros((3, 606, basis.num_units), np.float32)
     th[1, 3 * 57 + 1] = 1.0
+    th[2, 41] = 1.0
     path = tmp_path_factory.mktemp("theta") / "crawl_theta.npz"
-    return rp.save_theta(path, th, set_names=["DCOB", "GRID3"], set_index=[0, 1], seed=[3, 3],
-                         num_actions=[606, 243], task="crawl", preset="paper",
-                         bf_sha256=rp.file_sha256(BF), n_eps=[2000, 2000], config=cfg)
+    return rp.save_theta(path, th, set_names=["DCOB", "GRID3"], set_index=[0, 0, 1],
+                         seed=[3, 4, 3], num_actions=[606, 243], task="crawl", preset="paper",
+                         bf_sha256=rp.file_sha256(BF), n_eps=[2000] * 3, config=cfg)
 
 
 @pytest.mark.parametrize("args, flag", [
@@ -329,7 +328,9 @@ def saved_file(tmp_path_factory, cfg, basis):
     ([], "--theta"),
     (["--learner", "5"], "--learner"),
     (["--action-set", "GRID5", "--seed", "3"], "--action-set"),
-    (["--action-set", "DCOB", "--seed", "4"], "--seed"),
+    (["--action-set", "DCOB", "--seed", "9"], "--seed"),
+    (["--best", "GRID5"], "--best"),
+    (["--best", "DCOB", "--seed", "3"], "--best"),
     (["--learner", "0", "--backend", "warp"], "--backend"),
     (["--learner", "0", "--policy", "softmax"], "--policy"),
     (["--learner", "0", "--tau", "0.1"], "--tau"),
@@ -370,3 +371,15 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     assert rec["frames"] == 14 and len(rec["snapshot_times"]) == 4
     assert os.path.getsize(out / "DCOB_seed3.gif") > 0
     assert os.path.getsize(out / "DCOB_seed3_strip.png") > 0
+
+
+def test_cli_best_of_a_set(saved_file, tmp_path, capsys):
+    """--best replays every learner of the set (one compile) and keeps the highest return."""
+    rp.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
+             "--seconds", "0.2", "--no-render"])
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    cands = rec["candidates"]
+    assert [c["seed"] for c in cands] == [3, 4]
+    best = max(cands, key=lambda c: c["episode_return"])
+    assert rec["learner_seed"] == best["seed"] and rec["episode_return"] == best["episode_return"]
+    assert (tmp_path / f"DCOB_seed{best['seed']}_best_trajectory.npz").exists()

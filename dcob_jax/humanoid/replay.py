@@ -335,6 +335,7 @@ class Trajectory(NamedTuple):
 class _Replay(NamedTuple):
     """The replay's carry between ticks (one world)."""
 
+    theta: jnp.ndarray  # (A, K), fixed
     env: object
     plan: asets.ActionPlan
     i: jnp.ndarray  # int32 ticks of the current action done
@@ -343,6 +344,14 @@ class _Replay(NamedTuple):
     key: jnp.ndarray
     term: jnp.ndarray  # bool, a terminal event since the episode start
     trunc: jnp.ndarray  # bool, the time limit since the episode start
+
+
+class Replayer(NamedTuple):
+    """A compiled replay of one action set (see :func:`make_replay`)."""
+
+    start: object  # (key, theta (A, K)) -> carry
+    tick: object  # carry -> (carry, out)
+    info: dict
 
 
 def greedy_action(q, valid):
@@ -358,16 +367,17 @@ def _basis(bf) -> BasisSet:
     return load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
 
 
-def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str = "native",
-                greedy: bool = True, tau: float | None = None, phys=None):
-    """Build the replay of one learner: returns ``(start, tick, info)``.
+def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "native",
+                greedy: bool = True, tau: float | None = None, phys=None) -> Replayer:
+    """Build the replay of one action set's learners (θ is an argument: one compile serves
+    every learner of the set).
 
-    ``start(key) -> carry``: the standing pose and the first action, chosen at t = 0.
-    ``tick(carry) -> (carry, out)``: one 5-ms tick of the current action, then, if the action
-    has run its N ticks and the episode goes on, the next decision at the new state. Both jitted.
-    ``out`` holds qpos after the tick, the reward and events of the tick, ``ended`` (the action
-    ended), ``final`` (the episode ended with it: an end event in it), the new action and its
-    duration. theta: (A, K) with A ≥ the set's number of actions (padding rows are ignored).
+    ``start(key, theta) -> carry``: the standing pose and the first action, chosen at t = 0;
+    theta (A, K) exactly (see :func:`check_theta`). ``tick(carry) -> (carry, out)``: one 5-ms
+    tick of the current action, then, if the action has run its N ticks and the episode goes
+    on, the next decision at the new state. Both jitted. ``out`` holds qpos after the tick, the
+    reward and events of the tick, ``ended`` (the action ended), ``final`` (the episode ended
+    with it: an end event in it), the new action, its duration and Q value.
     """
     from dcob_jax.experiments import humanoid_action_sets
     from dcob_jax.humanoid import env as henv
@@ -375,16 +385,8 @@ def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str
     if greedy is False and (tau is None or not tau > 0):
         raise ValueError(f"tau: {tau!r}; Boltzmann replay (greedy=False) needs a temperature > 0")
     basis = _basis(bf)
-    theta = np.asarray(theta, np.float32)
-    if not np.all(np.isfinite(theta)):
-        raise ValueError("theta: non-finite entries (a diverged learner?)")
     specs = humanoid_action_sets([action_set], cfg)
     n_act = asets.num_actions(specs[0], basis.num_units)
-    if theta.ndim != 2 or theta.shape[1] != basis.num_units or theta.shape[0] < n_act:
-        raise ValueError(f"theta: shape {theta.shape}; {specs[0].name} on this basis set "
-                         f"({basis.num_units} units) needs ({n_act}, {basis.num_units}) "
-                         f"(more rows allowed: padding)")
-    theta = jnp.asarray(theta[:n_act])
     task = henv.make_task(cfg, phys, backend=backend)
     d_n = nearest_bf_distances(basis, "l2")
     statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, "l2", cfg.reference_offset)
@@ -397,7 +399,7 @@ def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str
     geom = asets.ActionData(dev.mu, jnp.asarray(d_n, dtype), jnp.asarray(bundle.tables, dtype))
     c_p = jnp.asarray(statics.c_p)
 
-    def decide(env, key):
+    def decide(theta, env, key):
         """The learner's selection at x (learner_loop._decide steps 1–2) and the plan."""
         x = task.observe(env)
         phi = features(dev, x)
@@ -411,11 +413,11 @@ def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str
         return task.begin_action(env), plan, a, q[a]
 
     @jax.jit
-    def start(key):
+    def start(key, theta):
         key, k_act = jax.random.split(key)
-        env, plan, a, q_a = decide(task.reset(None), k_act)
+        env, plan, a, q_a = decide(theta, task.reset(None), k_act)
         false = jnp.zeros((), bool)
-        return _Replay(env, plan, jnp.zeros((), jnp.int32), a, q_a, key, false, false)
+        return _Replay(theta, env, plan, jnp.zeros((), jnp.int32), a, q_a, key, false, false)
 
     @jax.jit
     def tick(c: _Replay):
@@ -427,10 +429,10 @@ def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str
         ended = i >= c.plan.n_steps
         final = ended & (term | trunc)
         key, k_act = jax.random.split(c.key)
-        env_n, plan_n, a_n, q_n = decide(env, k_act)
+        env_n, plan_n, a_n, q_n = decide(c.theta, env, k_act)
         take = ended & ~final
         pick = lambda u, v: jax.tree.map(lambda p, q: jnp.where(take, p, q), u, v)  # noqa: E731
-        new = _Replay(pick(env_n, env), pick(plan_n, c.plan), jnp.where(take, 0, i),
+        new = _Replay(c.theta, pick(env_n, env), pick(plan_n, c.plan), jnp.where(take, 0, i),
                       jnp.where(take, a_n, c.a), jnp.where(take, q_n, c.q_a), key, term, trunc)
         rec = dict(qpos=env.data.qpos, reward=out.reward, terminal=out.terminal,
                    truncated=out.truncated, diverged=out.diverged, ended=ended, final=final,
@@ -441,38 +443,40 @@ def make_replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, backend: str
                 backend=backend, greedy=bool(greedy), tau=None if greedy else float(tau),
                 max_action_ticks=bundle.max_steps, tick_s=task.dt,
                 time_limit_ticks=task.max_episode_steps, task_info=task.info)
-    return start, tick, info
+    return Replayer(start, tick, info)
 
 
-def replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, seed: int = 0,
-           seconds: float | None = None, backend: str = "native", greedy: bool = True,
-           tau: float | None = None, phys=None) -> tuple[Trajectory, dict]:
-    """Run one episode of a fixed θ (A, K) on the humanoid and record it (see the module doc).
+def check_theta(theta, info: dict) -> np.ndarray:
+    """θ for a replayer: (A, K) float32 with A ≥ the set's actions (padding rows dropped),
+    K the basis set's units, every entry finite."""
+    theta = np.asarray(theta, np.float32)
+    n_act, k = info["num_actions"], info["num_bfs"]
+    if theta.ndim != 2 or theta.shape[1] != k or theta.shape[0] < n_act:
+        raise ValueError(f"theta: shape {theta.shape}; {info['action_set']} on this basis set "
+                         f"({k} units) needs ({n_act}, {k}) (more rows allowed: padding)")
+    if not np.all(np.isfinite(theta)):
+        raise ValueError("theta: non-finite entries (a diverged learner?)")
+    return theta[:n_act]
 
-    cfg: the task and physics (use the run's own); action_set: 'DCOB', 'GRID3', …; bf: the
-    run's basis file (.dat) or a BasisSet; seed: the PRNG seed of Boltzmann selection
-    (``greedy=False`` at temperature ``tau``; unused when greedy); seconds: stop after this much
-    simulated time even mid-action (None: at the episode's end, deferred to the action's end,
-    at most the time limit plus one action); backend: 'native' (C MuJoCo, compiles in seconds)
-    or 'mjx' (MJX-JAX, a minute or two to compile on a CPU). Returns (trajectory, info).
-    """
+
+def run_replay(r: Replayer, theta, *, seed: int = 0,
+               seconds: float | None = None) -> tuple[Trajectory, dict]:
+    """One episode of a replayer with θ fixed (see :func:`replay`)."""
     if seconds is not None and not (isinstance(seconds, (int, float)) and seconds > 0):
         raise ValueError(f"seconds: {seconds!r}; expected a positive number or None")
+    theta = check_theta(theta, r.info)
     t0 = time.perf_counter()
-    start, tick, info = make_replay(cfg, theta=theta, action_set=action_set, bf=bf,
-                                    backend=backend, greedy=greedy, tau=tau, phys=phys)
-    dt = info["tick_s"]
-    bound = info["time_limit_ticks"] + info["max_action_ticks"] + 1
+    dt = r.info["tick_s"]
+    bound = r.info["time_limit_ticks"] + r.info["max_action_ticks"] + 1
     limit = bound if seconds is None else min(bound, int(round(seconds / dt)))
-    c = start(jax.random.PRNGKey(seed))
+    c = r.start(jax.random.PRNGKey(seed), jnp.asarray(theta))
     qpos = [np.asarray(c.env.data.qpos)]
     starts, acts, ticks, qs = [0], [int(c.a)], [int(c.plan.n_steps)], [float(c.q_a)]
     action, reward, term, trunc = [], [], [], []
     end = END_SECONDS
-    t_build = time.perf_counter() - t0
     for t in range(limit):
         running = acts[-1]
-        c, rec = tick(c)
+        c, rec = r.tick(c)
         rec = jax.device_get(rec)
         qpos.append(np.asarray(rec["qpos"]))
         action.append(running)
@@ -497,10 +501,35 @@ def replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, seed: int = 0,
         action_start=np.asarray(starts, np.int32), action_index=np.asarray(acts, np.int32),
         action_ticks=np.asarray(ticks, np.int32), q_value=np.asarray(qs), end=end,
         episode_return=float(np.sum(reward)))
-    info = dict(info, seed=int(seed), seconds=seconds, ticks=n, simulated_s=n * dt,
+    info = dict(r.info, seed=int(seed), seconds=seconds, ticks=n, simulated_s=n * dt,
                 actions=len(acts), end=end, episode_return=traj.episode_return,
-                build_s=round(t_build, 3), wall_s=round(time.perf_counter() - t0, 3))
+                wall_s=round(time.perf_counter() - t0, 3))
     return traj, info
+
+
+def replay(cfg: HumanoidConfig, *, theta, action_set: str, bf, seed: int = 0,
+           seconds: float | None = None, backend: str = "native", greedy: bool = True,
+           tau: float | None = None, phys=None) -> tuple[Trajectory, dict]:
+    """Run one episode of a fixed θ (A, K) on the humanoid and record it (see the module doc).
+
+    cfg: the task and physics (use the run's own); action_set: 'DCOB', 'GRID3', …; bf: the
+    run's basis file (.dat) or a BasisSet; seed: the PRNG seed of Boltzmann selection
+    (``greedy=False`` at temperature ``tau``; unused when greedy); seconds: stop after this much
+    simulated time even mid-action (None: at the episode's end, deferred to the action's end,
+    at most the time limit plus one action); backend: 'native' (C MuJoCo, compiles in seconds)
+    or 'mjx' (MJX-JAX, a minute or two to compile on a CPU). theta: (A, K), A ≥ the set's
+    number of actions (a saved learner's padded rows are dropped). Returns (trajectory, info).
+    To replay several learners of one set, build once with :func:`make_replay` and call
+    :func:`run_replay` per θ.
+    """
+    if seconds is not None and not (isinstance(seconds, (int, float)) and seconds > 0):
+        raise ValueError(f"seconds: {seconds!r}; expected a positive number or None")
+    t0 = time.perf_counter()
+    r = make_replay(cfg, action_set=action_set, bf=bf, backend=backend, greedy=greedy, tau=tau,
+                    phys=phys)
+    check_theta(theta, r.info)  # before the first compile
+    traj, info = run_replay(r, theta, seed=seed, seconds=seconds)
+    return traj, dict(info, wall_s=round(time.perf_counter() - t0, 3))
 
 
 # --------------------------------------------------------------------------------------------
@@ -520,6 +549,9 @@ def _parser() -> argparse.ArgumentParser:
     src.add_argument("--action-set", help="select the learner by action set (with --seed)")
     src.add_argument("--seed", type=int, help="select the learner by seed (with --action-set)")
     src.add_argument("--hyper-index", type=int, help="where the run had several settings")
+    src.add_argument("--best", metavar="ACTION_SET",
+                     help="replay every learner of this action set and keep the one with the "
+                          "highest return (no --learner/--action-set/--seed)")
     src.add_argument("--bf", help="the run's basis file (.dat); default: the shipped set of the "
                                   "run's preset; its SHA-256 must match the file's bf_sha256")
     src.add_argument("--trajectory", help="render a saved <name>_trajectory.npz instead of "
@@ -558,9 +590,15 @@ def _validate(a) -> None:
         v = getattr(a, flag)
         if v is not None and not os.path.isfile(v):
             _fail(f"--{flag}: {v!r} is not a file")
+    if a.best is not None:
+        extra = [f for f in ("learner", "action_set", "seed") if getattr(a, f) is not None]
+        if extra:
+            _fail(f"--best: not with --{extra[0].replace('_', '-')}")
+        if a.policy == "boltzmann" and a.tau is None:
+            _fail("--best: with --policy boltzmann give --tau (one temperature for all)")
     if a.trajectory is not None:
         extra = [f for f in ("learner", "action_set", "seed", "hyper_index", "bf", "seconds",
-                             "tau") if getattr(a, f) is not None]
+                             "tau", "best") if getattr(a, f) is not None]
         if extra:
             _fail(f"--{extra[0].replace('_', '-')}: not used with --trajectory")
         if a.no_render:
@@ -597,11 +635,23 @@ def _prepare(a):
     if saved.task not in HUMANOID_TASKS:
         _fail(f"--theta: {a.theta}: task {saved.task!r} is not a humanoid task "
               f"{HUMANOID_TASKS}")
-    try:
-        w = select_learner(saved, learner=a.learner, action_set=a.action_set, seed=a.seed,
-                           hyper_index=a.hyper_index)
-    except ValueError as err:
-        _fail(str(err))
+    if a.best is not None:
+        name = a.best.strip().upper()
+        if name not in saved.set_names:
+            _fail(f"--best: {a.best!r} is not in {a.theta}; it holds {', '.join(saved.set_names)}")
+        hit = np.asarray(saved.set_names)[saved.set_index] == name
+        if a.hyper_index is not None:
+            hit &= saved.hyper_index == a.hyper_index
+        cands = [int(w) for w in np.nonzero(hit)[0]]
+        if not cands:
+            _fail(f"--hyper-index: no {name} learner with setting {a.hyper_index}")
+    else:
+        try:
+            cands = [select_learner(saved, learner=a.learner, action_set=a.action_set,
+                                    seed=a.seed, hyper_index=a.hyper_index)]
+        except ValueError as err:
+            _fail(str(err))
+    w = cands[0]
     from dcob_jax.presets import humanoid_config
 
     try:
@@ -636,7 +686,7 @@ def _prepare(a):
             _fail("--tau: the file does not say the learner's final temperature (no n_eps or "
                   "config, or a hyperparameter sweep); give --tau")
         tau = float(q_lambda.temperature(cfg.learner.hyper(), float(saved.n_eps[w])))
-    return saved, w, cfg, bf, sha, basis, theta, tau
+    return saved, cands, cfg, bf, sha, basis, tau
 
 
 def _jax_setup() -> None:
@@ -673,13 +723,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             "_trajectory")
         report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
     else:
-        saved, w, cfg, bf, sha, basis, theta, tau = _prepare(a)
-        name = a.name or saved.label(w)
+        saved, cands, cfg, bf, sha, basis, tau = _prepare(a)
         task = cfg.task
         os.makedirs(a.out, exist_ok=True)
-        traj, info = replay(cfg, theta=theta, action_set=saved.set_names[saved.set_index[w]],
-                            bf=basis, seed=a.policy_seed, seconds=a.seconds, backend=a.backend,
-                            greedy=a.policy == "greedy", tau=tau)
+        r = make_replay(cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
+                        backend=a.backend, greedy=a.policy == "greedy", tau=tau)
+        runs = [(w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
+                                seconds=a.seconds)) for w in cands]
+        # the highest return (the first of equals)
+        w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
+        if a.best is not None:
+            report["candidates"] = [
+                dict(learner=v, seed=int(saved.seed[v]), episode_return=i_["episode_return"],
+                     end=i_["end"], simulated_s=i_["simulated_s"]) for v, _, i_ in runs]
+        name = a.name or (f"{saved.label(w)}_best" if a.best is not None else saved.label(w))
         meta = dict(theta=os.path.abspath(a.theta), learner=w, label=saved.label(w),
                     set_name=info["action_set"], learner_seed=int(saved.seed[w]),
                     hyper_index=int(saved.hyper_index[w]), n_eps=int(saved.n_eps[w]),
