@@ -5,9 +5,18 @@ Three pieces, usable apart:
 * the **saved-learner format** (:func:`save_theta`, :func:`load_theta`): one ``<stem>_theta.npz``
   per run with every learner's θ (see :data:`THETA_FORMAT` below for the fields);
 * :func:`replay`: one world, θ fixed, the learner's own decision rule (``learner_loop``'s
-  ``_decide``, without the update) from the standing pose to the episode's end;
+  ``_decide``, without the update) from the standing pose to the episode's end
+  (:func:`make_replay` compiles it once per action set, with θ an argument, and
+  :func:`run_replay` runs it for one θ);
 * :func:`main`: ``python -m dcob_jax.humanoid.replay`` turns a saved θ into a snapshot strip,
-  a GIF and the trajectory (:mod:`dcob_jax.humanoid.render`).
+  a GIF and the trajectory (:mod:`dcob_jax.humanoid.render`)::
+
+      python -m dcob_jax.humanoid.replay --theta runs/crawl/crawl_theta.npz --best DCOB \\
+          --out docs/fig7                     # the best DCOB learner by greedy return
+      python -m dcob_jax.humanoid.replay --theta runs/crawl/crawl_theta.npz \\
+          --action-set GRID3 --seed 0 --out docs/fig7 --no-render   # trajectory only (GPU)
+      python -m dcob_jax.humanoid.replay --trajectory docs/fig7/GRID3_seed0_trajectory.npz \\
+          --out docs/fig7                     # render it where OpenGL works (EGL, OSMesa)
 
 The decision rule is the learner's, function for function: at an action's end, φ(x) (eq. 3,
 :func:`dcob_jax.ngnet.features`), Q = θφ (eq. 1, :func:`dcob_jax.q_lambda.q_values`), an action
