@@ -356,9 +356,11 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rec["label"] == "DCOB_seed3" and rec["ticks"] == 50 and rec["policy"] == "greedy"
     traj = out / "DCOB_seed3_trajectory.npz"
-    with np.load(traj) as z:
-        assert z["qpos"].shape == (51, 24) and np.all(z["action_index"] == 0)
-        assert json.loads(str(z["meta"]))["task"] == "crawl"
+    t, meta = rp.load_trajectory(traj)
+    assert t.qpos.shape == (51, 24) and np.all(t.action_index == 0) and t.end == "seconds"
+    assert meta["task"] == "crawl" and meta["episode_return"] == pytest.approx(t.episode_return)
+    with pytest.raises(ValueError, match="not a trajectory file"):
+        rp.load_trajectory(saved_file)
     try:
         # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
         rp.main(["--trajectory", str(traj), "--out", str(out), "--fps", "50", "--width", "64",

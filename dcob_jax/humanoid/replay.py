@@ -341,6 +341,23 @@ class Trajectory(NamedTuple):
         return os.fspath(path)
 
 
+def load_trajectory(path) -> tuple[Trajectory, dict]:
+    """Read a trajectory written by :meth:`Trajectory.save`: (trajectory, meta)."""
+    path = os.fspath(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            fields = {k: z[k] for k in z.files}
+    except Exception as err:
+        raise ValueError(f"{path}: not a readable .npz file "
+                         f"({type(err).__name__}: {err})") from None
+    missing = [k for k in Trajectory._fields if k not in fields]
+    if missing:
+        raise ValueError(f"{path}: not a trajectory file: missing {', '.join(missing)}")
+    meta = json.loads(str(fields["meta"])) if "meta" in fields else {}
+    traj = Trajectory(**{k: fields[k] for k in Trajectory._fields})
+    return traj._replace(end=str(traj.end), episode_return=float(traj.episode_return)), meta
+
+
 class _Replay(NamedTuple):
     """The replay's carry between ticks (one world)."""
 
@@ -722,11 +739,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = dict(command="replay")
     if a.trajectory is not None:
         try:
-            with np.load(a.trajectory, allow_pickle=False) as z:
-                qpos, times = z["qpos"], z["time"]
-                meta = json.loads(str(z["meta"])) if "meta" in z.files else {}
-        except Exception as err:
-            _fail(f"--trajectory: {a.trajectory}: not a trajectory file ({err})")
+            traj, meta = load_trajectory(a.trajectory)
+        except ValueError as err:
+            _fail(f"--trajectory: {err}")
+        qpos, times = traj.qpos, traj.time
         task = meta.get("task", "crawl")
         name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
             "_trajectory")
