@@ -1,10 +1,10 @@
 """The physics study of issue 13: what each engine, contact model, step and solver setting costs,
 and what it changes in closed loop. One JSON line per measurement.
 
-    python benchmarks/humanoid_physics.py native --threads 1,2 --batch 64 --ticks 40
-    python benchmarks/humanoid_physics.py mjx --batches 1,64 --ticks 4
-    python benchmarks/humanoid_physics.py task --threads 2 --batch 64 --ticks 40
-    python benchmarks/humanoid_physics.py fidelity --episodes 64 --seconds 5 --threads 2
+    python -m benchmarks.humanoid_physics native --threads 1,2 --batch 64 --ticks 40
+    python -m benchmarks.humanoid_physics mjx --batches 1,64 --ticks 4
+    python -m benchmarks.humanoid_physics task --threads 2 --batch 64 --ticks 40
+    python -m benchmarks.humanoid_physics fidelity --episodes 64 --seconds 5 --threads 2
 
 * ``native``: the C engine's tick (``native.Tick``: ``mujoco.rollout`` on a thread pool, the
   shared formulation) for B worlds under random mirrored targets held per tick, over the grid
@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from common import emit
+from benchmarks.common import emit
 
 from dcob_jax.humanoid import env as henv
 from dcob_jax.humanoid import model as hm

@@ -12,6 +12,10 @@
 #   bash scripts/gpu.sh owed            what is still owed to a GPU (README, docs/humanoid_throughput.md
 #                                       "Not measured"): the skyai basis set; the pipeline at
 #                                       B = 16384, 256, 1 beside bare B = 1024; the knobs not yet timed
+#   bash scripts/gpu.sh physics         the physics study (issue 13): MJX at 2048 worlds (all pairs vs
+#                                       explicit pairs, 0.2/0.5/1 ms, Newton 10/10 vs 4/4); native MuJoCo
+#                                       on the host's cores (16, 8, 1 threads); the native task tick;
+#                                       XLA command buffers at 1 and 64 worlds (about 8 minutes)
 #
 # Every part is bounded by `timeout` (T_* variables), so an overrun only cuts the later parts.
 # Results go under $OUT (default /tmp/out): JSON lines to append to benchmarks/results/*_<card>.jsonl,
@@ -23,7 +27,7 @@ set -u
 SELF="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"
 cd "$(dirname "$SELF")/.."
 job=${1:-}
-case "$job" in bf|short-runs|throughput|owed) ;; *) sed -n '2,21p' "$SELF"; exit 2 ;; esac
+case "$job" in bf|short-runs|throughput|owed|physics) ;; *) sed -n '2,21p' "$SELF"; exit 2 ;; esac
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 [ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
@@ -93,6 +97,31 @@ owed)
   s knobs
   timeout ${T_KNOBS:-100} python3 -m benchmarks.humanoid_throughput knobs --batch 1024 --ticks 20 --repeats 2 \
     --variants dt_0.5ms_newton_it4_ls4,floor_only_dt_1ms,cg --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | WIDTH=160 quiet
+  ;;
+physics)
+  J="$OUT/humanoid_physics_gpu.jsonl"
+  s "1. MJX at 2048 worlds"
+  timeout ${T_MJX:-270} python3 -m benchmarks.humanoid_physics mjx --batches 2048 --ticks 8 --repeats 2 \
+    --variants all_0.2ms_newton10,pairs_0.2ms_newton10,pairs_0.2ms_newton4,pairs_0.5ms_newton10,pairs_0.5ms_newton4,pairs_1ms_newton4,all_0.5ms_newton4 \
+    --out "$J" 2>&1 | quiet
+  s "2. native, $(nproc) cores"
+  timeout ${T_NATIVE:-90} python3 -m benchmarks.humanoid_physics native --threads 16 --batch 256 --ticks 20 \
+    --repeats 2 --out "$J" 2>&1 | quiet
+  timeout 40 python3 -m benchmarks.humanoid_physics native --threads 1,8 --batch 256 --ticks 10 --repeats 1 \
+    --variants all_0.2ms_newton10,pairs_0.5ms_newton4 --out "$J" 2>&1 | quiet
+  s "3. native task tick"
+  JAX_PLATFORMS=cpu timeout ${T_TASK:-60} python3 -m benchmarks.humanoid_physics task --threads 16 --batch 256 --ticks 20 \
+    --repeats 2 --out "$J" 2>&1 | quiet
+  s "4. command buffers"
+  for cb in default off loops; do
+    case $cb in
+      default) flags="" ;;
+      off) flags="--xla_gpu_enable_command_buffer=" ;;
+      loops) flags="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL" ;;
+    esac
+    XLA_FLAGS="$flags" timeout ${T_CB:-60} python3 -m benchmarks.humanoid_physics mjx --batches 1,64 --ticks 20 \
+      --repeats 3 --variants pairs_0.2ms_newton10 --out "$J" 2>&1 | quiet
+  done
   ;;
 esac
 s done
