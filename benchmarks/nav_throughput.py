@@ -18,8 +18,8 @@ from dcob_jax.experiments import nav_experiment
 
 
 def counts(st):
-    steps = np.asarray(st.ep_len).sum() + np.asarray(st.ep_steps).sum()
-    decisions = np.asarray(st.ep_actions).sum() + np.asarray(st.ep_decisions).sum()
+    steps = np.asarray(st.log.ep_len).sum() + np.asarray(st.slots.ep_steps).sum()
+    decisions = np.asarray(st.log.ep_actions).sum() + np.asarray(st.slots.ep_decisions).sum()
     return int(steps), int(decisions)
 
 

@@ -9,10 +9,13 @@ Public API (one world per function; ``jit`` and ``vmap`` at the top)::
     BasisSet, make_basis_set, features, log_gaussians, jittered_grid, load_ngnet, save_ngnet
     # DCOB, eqs. 4–13, and the baseline action sets (radial eqs. 25–26, grid eqs. 33–35)
     DCOBSet, RadialSet, GridSet, nearest_bf_distances, plan_action
-    # Peng's Q(λ) with Boltzmann exploration
-    peng_q_lambda, boltzmann_sample, step_size, temperature
-    # tasks, experiments, the batched runner, results and plots
-    navigation, nav_experiment, make_train, run, load_result, summarise, plot_learning_curves
+    # Peng's Q(λ) (a keyword update over a Transition) with Boltzmann exploration and schedules
+    Transition, peng_q_lambda, q_values, boltzmann_sample, step_size, temperature
+    # one learner's program with E episodes in flight, and its nested state
+    LearnerProgram, ProgramState, LearnerState, EpisodeSlot, EpisodeLog
+    # tasks, experiments (episodes_in_flight=E), the batched runner, results and plots
+    navigation, nav_experiment, make_experiment, make_train, run, RunInterrupted, RunResult,
+    load_result, summarise, format_summary, plot_learning_curves
 
 The humanoid (``dcob_jax.humanoid``) and the EM pipeline need the ``mjx`` extra.
 
@@ -40,9 +43,14 @@ _LAZY = {
     "BasisSet": "ngnet", "features": "ngnet", "jittered_grid": "ngnet",
     "log_gaussians": "ngnet", "make_basis_set": "ngnet",
     "load_ngnet": "bf.dat_format", "save_ngnet": "bf.dat_format",
-    "boltzmann_sample": "q_lambda", "peng_q_lambda": "q_lambda", "step_size": "q_lambda",
-    "temperature": "q_lambda",
-    "make_train": "runner", "run": "runner",
+    "Transition": "learner.q_lambda", "peng_q_lambda": "learner.q_lambda",
+    "q_values": "learner.q_lambda", "boltzmann_sample": "learner.boltzmann",
+    "step_size": "learner.schedules", "temperature": "learner.schedules",
+    "LearnerProgram": "learner.program", "ProgramState": "learner.program",
+    "LearnerState": "learner.program", "EpisodeSlot": "learner.program",
+    "EpisodeLog": "learner.program",
+    "make_experiment": "runner", "make_train": "runner", "run": "runner",
+    "RunInterrupted": "runner", "RunResult": "results.io",
     "nav_experiment": "experiments",
     "format_summary": "results", "load_result": "results", "summarise": "results",
     "plot_learning_curves": "plots",
@@ -70,11 +78,13 @@ def __dir__():
 
 
 __all__ = [
-    "BasisSet", "DCOBSet", "GridSet", "HumanoidConfig", "LearnerConfig", "LearnerHyper",
-    "NavConfig", "RadialSet", "cpu_batch_invariance", "boltzmann_sample", "features", "humanoid_config", "jittered_grid",
-    "load_ngnet", "load_result", "log_gaussians", "make_basis_set", "make_train",
-    "nav_config", "nav_experiment", "navigation", "nearest_bf_distances", "peng_q_lambda",
-    "format_summary", "plan_action", "plot_learning_curves", "run", "save_ngnet", "step_size", "summarise",
-    "temperature",
+    "BasisSet", "DCOBSet", "EpisodeLog", "EpisodeSlot", "GridSet", "HumanoidConfig",
+    "LearnerConfig", "LearnerHyper", "LearnerProgram", "LearnerState", "NavConfig",
+    "ProgramState", "RadialSet", "RunInterrupted", "RunResult", "Transition", "boltzmann_sample",
+    "cpu_batch_invariance", "features", "format_summary", "humanoid_config", "jittered_grid",
+    "load_ngnet", "load_result", "log_gaussians", "make_basis_set", "make_experiment",
+    "make_train", "nav_config", "nav_experiment", "navigation", "nearest_bf_distances",
+    "peng_q_lambda", "plan_action", "plot_learning_curves", "q_values", "run", "save_ngnet",
+    "step_size", "summarise", "temperature",
 ]
 __version__ = "0.1.0"

@@ -19,7 +19,7 @@ from dcob_jax.presets import humanoid_config, nav_config, to_dict
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import BasisSet, jittered_grid
 from dcob_jax.ngnet_file import load_ngnet
-from dcob_jax.runner import Experiment, make_experiment
+from dcob_jax.runner.experiment import Experiment, check_episodes_in_flight, make_experiment
 
 FIG4_ACTION_SETS = ("DCOB", "R3", "R4", "R6", "R8", "R16", "R32", "R64")
 
@@ -71,8 +71,10 @@ def nav_action_sets(names: Sequence[str], cfg: NavConfig) -> list[asets.ActionSe
 
 def nav_experiment(cfg: NavConfig | str = "paper", *, action_sets: Sequence[str] = FIG4_ACTION_SETS,
                    seeds=25, episodes: int = 1000, bf: str | BasisSet = "grid:0", hypers=None,
-                   dtype=jnp.float32, policy=None) -> Experiment:
-    """The navigation comparison (Fig. 4): every action set × seed in one batched program."""
+                   dtype=jnp.float32, policy=None, episodes_in_flight: int = 1) -> Experiment:
+    """The navigation comparison (Fig. 4): every action set × seed in one batched program.
+    ``episodes_in_flight``: episodes each learner runs at once (1: the paper's algorithm)."""
+    check_episodes_in_flight(episodes_in_flight)
     if isinstance(cfg, str):
         cfg = nav_config(cfg)
     specs = nav_action_sets(action_sets, cfg)
@@ -83,7 +85,7 @@ def nav_experiment(cfg: NavConfig | str = "paper", *, action_sets: Sequence[str]
         task, specs, basis, d_n, cfg.learner, distance_norm=cfg.distance_norm,
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
         table_mode_of=navigation.table_mode, dtype=dtype, policy=policy,
-        metadata=dict(config=to_dict(cfg), bf=bf_info))
+        episodes_in_flight=episodes_in_flight, metadata=dict(config=to_dict(cfg), bf=bf_info))
 
 
 
@@ -120,15 +122,18 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
                         action_sets: Sequence[str] = HUMANOID_ACTION_SETS, seeds=10,
                         episodes: int | None = None, bf: str | BasisSet | None = None,
                         hypers=None, steps_per_slot: int = 1, skip_idle_decisions: bool = True,
-                        phys=None, dtype=jnp.float32, policy=None) -> Experiment:
+                        phys=None, dtype=jnp.float32, policy=None,
+                        episodes_in_flight: int = 1) -> Experiment:
     """The crawl or jump comparison (Figs. 6, 8): DCOB, GRID3, GRID5 × seeds in one program.
 
     One slot is one 5-ms control tick (the physics dominates; a decision is taken only at the
     ticks where an action ends, and with ``skip_idle_decisions`` a tick at which no world of the
     batch finishes an action skips the decision work altogether). Episodes default to the spec's
     2000 (crawl) and 5000 (jump). ``bf``: a .dat file or BasisSet of dimension 21; default: the
-    shipped EM-generated set of the preset.
+    shipped EM-generated set of the preset. ``episodes_in_flight``: E, episodes each learner runs
+    at once, each on its own MJX world (1: the paper's algorithm).
     """
+    check_episodes_in_flight(episodes_in_flight)
     if isinstance(cfg, str):
         cfg = humanoid_config(cfg, preset)
     specs = humanoid_action_sets(action_sets, cfg)  # validated before anything is built
@@ -143,5 +148,5 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
         task, specs, basis, d_n, cfg.learner, distance_norm="l2",
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
         steps_per_slot=steps_per_slot, table_mode_of=henv.table_mode, dtype=dtype,
-        batch_axis=skip_idle_decisions, policy=policy,
+        batch_axis=skip_idle_decisions, policy=policy, episodes_in_flight=episodes_in_flight,
         metadata=dict(config=to_dict(cfg), bf=bf_info))

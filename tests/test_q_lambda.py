@@ -1,11 +1,14 @@
-"""Peng's Q(λ), Boltzmann and the schedules: learner.md §12.1–12.3, under jax.jit."""
+"""Peng's Q(λ), Boltzmann and the schedules: learner.md §12.1–12.3, under jax.jit; and the
+backward view against an independent float64 NumPy forward view (λ-returns)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dcob_jax import q_lambda
+from dcob_jax.learner import boltzmann, schedules
+from dcob_jax.learner import q_lambda
+from dcob_jax.learner.q_lambda import Transition
 from dcob_jax.learner.config import LearnerHyper
 from dcob_jax.presets import humanoid_config, nav_config
 
@@ -14,10 +17,20 @@ ACTIONS = [1, 1, 0]
 REWARDS = [1.0, -0.3, 0.5]
 
 
+def _init(a, k, dtype=jnp.float32):
+    z = q_lambda.init_theta(a, k, dtype)
+    return q_lambda.QLambdaUpdate(z, z, 0.0, 0.0)
+
+
 def _replay(bootstrap_always: bool, fresh: bool = False):
     """learner.md §12.1 with the library kernel, cached (or fresh) values, α 0.5, γ λ 0.9."""
-    update = jax.jit(q_lambda.peng_q_lambda, static_argnames=("trace_max",))
-    state = q_lambda.init(3, 2, jnp.float64)
+    kernel = jax.jit(q_lambda.peng_q_lambda, static_argnames=("trace_max",))
+
+    def update(state, a, phi, q_n, v_n, r, discount, v1, alpha, gamma, lambda_, trace_max):
+        return kernel(state.theta, state.trace, Transition(a, phi, q_n, v_n, r, discount, v1),
+                      alpha=alpha, gamma=gamma, lambda_=lambda_, trace_max=trace_max)
+
+    state = _init(3, 2, jnp.float64)
     phi0 = jnp.array(PHIS[0])
     q = q_lambda.q_values(state.theta, phi0)
     cache = (q[ACTIONS[0]], jnp.max(q))
@@ -33,7 +46,7 @@ def _replay(bootstrap_always: bool, fresh: bool = False):
             q_n, v_n = q_cur[ACTIONS[n]], jnp.max(q_cur)
         upd = update(state, ACTIONS[n], phi_n, q_n, v_n, REWARDS[n], discount, jnp.max(q_next),
                      0.5, 0.9, 0.9, trace_max=1.0)
-        state = upd.state
+        state = upd
         out.append((float(upd.delta_v), float(upd.delta_q), np.asarray(state.theta), np.asarray(state.trace)))
         if n < 2:
             cache = (q_next[ACTIONS[n + 1]], jnp.max(q_next))
@@ -74,10 +87,11 @@ def test_update_sequence_fresh_values():
 
 
 def test_trace_never_exceeds_max_and_only_the_taken_row_clips():
-    state = q_lambda.init(4, 3)
+    state = _init(4, 3)
     phi = jnp.array([1.0, 0.0, 0.0])
     for _ in range(10):
-        state = q_lambda.peng_q_lambda(state, 2, phi, 0.0, 0.0, 0.0, 0.9, 0.0, 0.1, 0.99, 1.0).state
+        state = q_lambda.peng_q_lambda(state.theta, state.trace, Transition(2, phi, 0.0, 0.0, 0.0, 0.9, 0.0),
+                                       alpha=0.1, gamma=0.99, lambda_=1.0, trace_max=1.0)
         assert float(state.trace.max()) <= 1.0
     np.testing.assert_allclose(state.trace[2, 0], 1.0)
     assert float(jnp.abs(state.trace[jnp.array([0, 1, 3])]).max()) == 0.0
@@ -90,7 +104,7 @@ def test_trace_never_exceeds_max_and_only_the_taken_row_clips():
 ])
 def test_boltzmann_probabilities(tau, expected):
     with jax.enable_x64(True):
-        p = jax.jit(q_lambda.boltzmann_probs)(jnp.array([1.0, 0.5, -0.2]), tau)
+        p = jax.jit(boltzmann.boltzmann_probs)(jnp.array([1.0, 0.5, -0.2]), tau)
         np.testing.assert_allclose(p, expected, rtol=2e-2 if tau == 0.01 else 1e-5, atol=1e-6)
         assert abs(float(p.sum()) - 1) < 1e-12
 
@@ -99,7 +113,7 @@ def test_boltzmann_sampling_matches_probabilities():
     q = jnp.array([1.0, 0.5, -0.2, 3.0])
     valid = jnp.array([True, True, True, False])
     keys = jax.random.split(jax.random.PRNGKey(0), 40000)
-    draws = jax.jit(jax.vmap(lambda k: q_lambda.boltzmann_sample(k, q, 0.5, valid)))(keys)
+    draws = jax.jit(jax.vmap(lambda k: boltzmann.boltzmann_sample(k, q, 0.5, valid)))(keys)
     freq = np.bincount(np.asarray(draws), minlength=4) / draws.shape[0]
     assert freq[3] == 0  # an invalid action is never drawn
     np.testing.assert_allclose(freq[:3], [0.685590, 0.252215, 0.062195], atol=0.01)
@@ -108,7 +122,7 @@ def test_boltzmann_sampling_matches_probabilities():
 def test_greedy_limit_and_invalid_max():
     q = jnp.array([0.2, 0.9, 0.5])
     valid = jnp.array([True, False, True])
-    assert int(q_lambda.boltzmann_sample(jax.random.PRNGKey(1), q, 1e-6, valid)) == 2
+    assert int(boltzmann.boltzmann_sample(jax.random.PRNGKey(1), q, 1e-6, valid)) == 2
     assert float(q_lambda.masked_max(q, valid)) == pytest.approx(0.5)
 
 
@@ -128,13 +142,67 @@ def _h(cfg):
 def test_schedules(cfg, n, alpha, tau):
     with jax.enable_x64(True):
         h = _h(cfg)
-        np.testing.assert_allclose(jax.jit(q_lambda.step_size)(h, n), alpha, rtol=1e-5)
-        np.testing.assert_allclose(jax.jit(q_lambda.temperature)(h, n), tau, rtol=1e-5)
+        np.testing.assert_allclose(jax.jit(schedules.step_size)(h, n), alpha, rtol=1e-5)
+        np.testing.assert_allclose(jax.jit(schedules.temperature)(h, n), tau, rtol=1e-5)
 
 
 def test_crawl_skyai_alpha_floor():
     with jax.enable_x64(True):
         h = _h(humanoid_config("crawl", "skyai"))
-        assert float(q_lambda.step_size(h, 895)) > 0.05
-        assert float(q_lambda.step_size(h, 896)) == pytest.approx(0.05)
-        assert float(q_lambda.step_size(h, 0)) == pytest.approx(0.3)
+        assert float(schedules.step_size(h, 895)) > 0.05
+        assert float(schedules.step_size(h, 896)) == pytest.approx(0.05)
+        assert float(schedules.step_size(h, 0)) == pytest.approx(0.3)
+
+
+# --------------------------------------------------------------------------------------------
+# Oracle: with θ held fixed over an episode (α → 0), the summed backward-view updates equal the
+# forward view, Σ_k ∇Q_k·(G^λ_k − Q_k) with Peng's λ-return
+#     G^λ_k = R_k + discount_k·[(1 − λ)·V_{k+1} + λ·G^λ_{k+1}],  V = max_b Q(x, b),
+# computed here in float64 NumPy, independently of the kernel (rlax is not a dependency).
+# --------------------------------------------------------------------------------------------
+
+
+def _forward_view(theta, phis, actions, rewards, discounts, gamma, lambda_):
+    q = phis @ theta.T  # (n+1, |A|) values at x_0 … x_n with the fixed θ
+    v = q.max(axis=1)
+    n = len(actions)
+    g_next = v[n]  # bootstrap beyond the last decision (weighted by its discount)
+    total = np.zeros_like(theta)
+    for k in reversed(range(n)):
+        # Peng: G_k = R_k + d_k·((1 − λ)·V_{k+1} + λ·G_{k+1}); at k = n−1, G_{k+1} := V_n
+        g_k = rewards[k] + discounts[k] * ((1 - lambda_) * v[k + 1] + lambda_ * g_next)
+        total[actions[k]] += phis[k] * (g_k - q[k, actions[k]])
+        g_next = g_k
+    return total
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("ending", ["terminal", "truncated"])
+@pytest.mark.parametrize("lambda_", [0.0, 0.6, 0.9, 1.0])
+def test_backward_view_equals_forward_view_with_theta_fixed(seed, ending, lambda_):
+    rng = np.random.default_rng(seed)
+    n_act, k, n = 5, 4, 12
+    gamma = 0.95
+    theta = rng.normal(size=(n_act, k))
+    phis = rng.random((n + 1, k))
+    phis /= phis.sum(axis=1, keepdims=True)  # NGnet features sum to one
+    actions = rng.integers(0, n_act, n)
+    rewards = rng.normal(size=n)
+    discounts = np.full(n, gamma)
+    if ending == "terminal":
+        discounts[-1] = 0.0  # no bootstrap at a terminal (rlax's discount_t)
+    kernel = jax.jit(q_lambda.peng_q_lambda, static_argnames=("trace_max",))
+    with jax.enable_x64(True):
+        th = jnp.asarray(theta)
+        trace = jnp.zeros_like(th)
+        summed = np.zeros_like(theta)
+        q = np.asarray(jax.vmap(lambda p: q_lambda.q_values(th, p))(jnp.asarray(phis)))
+        for t in range(n):
+            tr = Transition(a_tm1=int(actions[t]), phi_tm1=jnp.asarray(phis[t]),
+                            q_tm1=q[t, actions[t]], v_tm1=q[t].max(), r_t=rewards[t],
+                            discount_t=discounts[t], v_t=q[t + 1].max())
+            upd = kernel(th, trace, tr, alpha=1.0, gamma=gamma, lambda_=lambda_, trace_max=1e30)
+            summed += np.asarray(upd.theta) - theta  # Δθ/α, θ itself never moves
+            trace = upd.trace
+    expected = _forward_view(theta, phis, actions, rewards, discounts, gamma, lambda_)
+    np.testing.assert_allclose(summed, expected, rtol=1e-10, atol=1e-12)

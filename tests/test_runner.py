@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from dcob_jax import runner
-from dcob_jax.learner_loop import END_TERMINAL
+from dcob_jax.learner.program import END_TERMINAL
 from dcob_jax.learner.config import LearnerHyper
 from dcob_jax.presets import nav_config
 from dcob_jax.experiments import nav_experiment
@@ -52,13 +52,13 @@ def test_q_lambda_replay_through_the_runner(reference_dat, preset, bootstrap):
             st = runner.batched_init(exp.program)(keys, h, a, exp.shared)
             st = runner.batched_chunk(exp.program, 64)(st, h, a, exp.shared)
             theta = np.asarray(st.learner.theta[0])
-            assert int(st.n_eps[0]) == episodes
+            assert int(st.learner.n_eps[0]) == episodes
             np.testing.assert_allclose(theta.sum(), tsum, atol=1e-6)
             np.testing.assert_allclose(np.linalg.norm(theta), tnorm, atol=1e-6)
-            assert list(np.asarray(st.ep_actions[0])) == [len(GOAL_SEQ[preset])] * episodes
+            assert list(np.asarray(st.log.ep_actions[0])) == [len(GOAL_SEQ[preset])] * episodes
             ret = 0.972550 if preset == "paper" else 0.971875
-            np.testing.assert_allclose(st.returns[0], ret, atol=1e-6)
-            assert list(np.asarray(st.ep_end[0])) == [END_TERMINAL] * episodes
+            np.testing.assert_allclose(st.log.returns[0], ret, atol=1e-6)
+            assert list(np.asarray(st.log.ep_end[0])) == [END_TERMINAL] * episodes
 
 
 @pytest.fixture(scope="module")
@@ -76,12 +76,12 @@ def _run_subset(exp, idx, slots=3000):
 
 def test_vmap_over_seeds_equals_a_loop_over_seeds(small_exp):
     batched = _run_subset(small_exp, np.arange(9))
-    assert np.all(np.asarray(batched.n_eps) == 25)
+    assert np.all(np.asarray(batched.learner.n_eps) == 25)
     for w in range(9):
         alone = _run_subset(small_exp, [w])
         for name in ("returns", "ep_len", "ep_actions", "ep_end"):
-            assert np.array_equal(np.asarray(getattr(alone, name))[0],
-                                  np.asarray(getattr(batched, name))[w], equal_nan=True), (w, name)
+            assert np.array_equal(np.asarray(getattr(alone.log, name))[0],
+                                  np.asarray(getattr(batched.log, name))[w], equal_nan=True), (w, name)
         assert np.array_equal(np.asarray(alone.learner.theta)[0], np.asarray(batched.learner.theta)[w])
 
 
@@ -90,7 +90,7 @@ def test_train_while_loop_equals_chunked_run(small_exp):
     train = jax.jit(jax.vmap(runner.make_train(small_exp.program, 500), in_axes=(0, 0, 0, None)))
     st = train(keys, h, a, small_exp.shared)
     res = runner.run(small_exp, slots_per_chunk=700, progress=False)
-    assert np.array_equal(np.asarray(st.returns), res.returns, equal_nan=True)
+    assert np.array_equal(np.asarray(st.log.returns), res.returns, equal_nan=True)
     assert res.info["complete"] and np.all(res.completed == 25)
 
 
@@ -224,3 +224,84 @@ def test_experiment_metadata_is_json_ready(small_exp):
     text = json.dumps(small_exp.metadata, default=json_default)
     assert "distance_norm" in text and "jittered_grid" in text
     assert dataclasses.is_dataclass(small_exp.program)
+
+
+# --------------------------------------------------------------------------------------------
+# The host loop's messages, interrupts and metadata (issue 9 items 4 and 6)
+# --------------------------------------------------------------------------------------------
+
+
+def test_checkpoint_messages_name_the_flag(small_exp, tmp_path):
+    runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path), max_chunks=1)
+    other = nav_experiment("paper", action_sets=["DCOB", "R4", "R16"], seeds=3, episodes=30)
+    with pytest.raises(ValueError, match="belongs to another run.*--no-resume.*resume=False"):
+        runner.run(other, slots_per_chunk=150, progress=False, out_dir=str(tmp_path))
+    ckpt = tmp_path / "run.ckpt.npz"
+    ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])  # truncated
+    with pytest.raises(ValueError, match=r"run\.ckpt\.npz is not a readable checkpoint.*--no-resume"):
+        runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path))
+    # --no-resume (resume=False) starts over
+    res = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
+                     resume=False, max_chunks=1)
+    assert res.info["resumed_from_chunk"] is None
+
+
+def test_interrupt_saves_what_is_complete_and_resumes(small_exp, tmp_path, monkeypatch):
+    from dcob_jax.runner import loop
+
+    full = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2)
+    calls = dict(n=0)
+    real = loop._Progress.update
+
+    def update(self, done, chunk, extra=""):
+        real(self, done, chunk, extra)
+        calls["n"] += 1
+        if chunk == 2:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(loop._Progress, "update", update)
+    with pytest.raises(runner.RunInterrupted, match="2 chunks are saved in .*run.ckpt.npz; run the same command again"):
+        runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2,
+                   out_dir=str(tmp_path), checkpoint_every=5)
+    monkeypatch.setattr(loop._Progress, "update", real)
+    resumed = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2,
+                         out_dir=str(tmp_path))
+    assert resumed.info["resumed_from_chunk"] == 2
+    assert np.array_equal(full.returns, resumed.returns, equal_nan=True)
+
+
+def test_progress_eta_is_honest_at_start_and_after_a_resume():
+    import io
+
+    from dcob_jax.runner.loop import _Progress
+
+    s = io.StringIO()
+    bar = _Progress(100, "x", True, stream=s)
+    bar.update(40, 3)  # a resume at 40 of 100: no rate measured yet
+    assert "eta     --" in s.getvalue() and "nan" not in s.getvalue()
+    bar.t0 -= 10.0  # 10 s later, 10 more episodes: 60 left at 1/s
+    bar.update(50, 4)
+    assert "eta   50.0s" in s.getvalue()
+
+
+def test_a_finished_chunk_skips_its_ticks():
+    """Once every learner is done, the rest of a chunk does not step the environments."""
+    from dcob_jax import navigation
+    from dcob_jax.dcob import nearest_bf_distances
+    from dcob_jax.experiments import nav_action_sets
+    from dcob_jax.ngnet import jittered_grid
+
+    cfg = nav_config("paper", time_limit_s=0.5)
+    basis = jittered_grid(0)
+    exp = runner.make_experiment(
+        navigation.make_task(cfg), nav_action_sets(["R4"], cfg), basis,
+        nearest_bf_distances(basis, cfg.distance_norm), cfg.learner,
+        distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=2,
+        episodes=2, steps_per_slot=1, table_mode_of=navigation.table_mode)
+    keys, h, a = exp.device_inputs()
+    chunk = runner.batched_chunk(exp.program, 400, donate=False)
+    st = chunk(runner.batched_init(exp.program)(keys, h, a, exp.shared), h, a, exp.shared)
+    assert np.all(np.asarray(st.learner.n_eps) == 2)
+    again = chunk(st, h, a, exp.shared)
+    for x, y in zip(jax.tree.leaves(st), jax.tree.leaves(again)):
+        assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)

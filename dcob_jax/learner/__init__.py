@@ -1,2 +1,4 @@
 """The learner: Peng's Q(λ) with linear function approximation and Boltzmann exploration
-(`learner.md` §8–§11), its configuration and its traced hyperparameters."""
+(`learner.md` §8–§11), its configuration and traced hyperparameters (:mod:`.config`), the update
+kernel (:mod:`.q_lambda`), selection (:mod:`.boltzmann`), the α/τ schedules (:mod:`.schedules`)
+and one learner's program with E episodes in flight (:mod:`.program`)."""

@@ -16,7 +16,8 @@ import numpy as np
 
 
 class RunResult(NamedTuple):
-    """Per-world, per-episode outcomes of a run (NumPy), with labels and timings."""
+    """Per-learner, per-episode outcomes of a run (NumPy), with labels and timings. Episodes are
+    in completion order (with one episode in flight, the order they ran)."""
 
     returns: np.ndarray  # (W, E) undiscounted return per episode; NaN where not completed
     ep_len: np.ndarray  # (W, E) task steps per episode
@@ -27,6 +28,7 @@ class RunResult(NamedTuple):
     diverged_at: np.ndarray  # (W,) episode at which a world blew up (−1: never)
     labels: dict
     info: dict  # timings, device, versions, chunks
+    ep_slot: np.ndarray | None = None  # (W, E) episode slot that ran each episode (−1: none)
 
 
 def save_result(path: str, result: RunResult) -> None:
@@ -36,6 +38,8 @@ def save_result(path: str, result: RunResult) -> None:
                   diverged_at=result.diverged_at, set_index=result.labels["set_index"],
                   hyper_index=result.labels["hyper_index"], seed=result.labels["seed"],
                   set_names=np.asarray(result.labels["set_names"]))
+    if result.ep_slot is not None:
+        arrays["ep_slot"] = result.ep_slot
     atomic_savez(path, arrays)
 
 
@@ -44,7 +48,8 @@ def load_result(path: str) -> RunResult:
         labels = dict(set_index=z["set_index"], hyper_index=z["hyper_index"], seed=z["seed"],
                       set_names=[str(s) for s in z["set_names"]])
         res = RunResult(z["returns"], z["ep_len"], z["ep_actions"], z["ep_end"], z["completed"],
-                        z["diverged"], z["diverged_at"], labels, {})
+                        z["diverged"], z["diverged_at"], labels, {},
+                        z["ep_slot"] if "ep_slot" in z.files else None)
     meta = os.path.splitext(path)[0] + ".json"
     if os.path.exists(meta):
         with open(meta) as f:

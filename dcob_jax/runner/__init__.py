@@ -1,0 +1,13 @@
+"""The batched runner: experiment assembly (:mod:`.experiment`), the compiled chunk and host loop
+(:mod:`.loop`) and checkpoints (:mod:`.checkpoint`). Results and their provenance are in
+:mod:`dcob_jax.results.io`."""
+
+from dcob_jax.runner.experiment import (WORLD_AXIS, Experiment, Worlds, check_episodes_in_flight,
+                                        make_experiment, make_shared, make_worlds)
+from dcob_jax.runner.loop import (RunInterrupted, batched_chunk, batched_init, make_train,
+                                  result_from_state, run, world_mesh)
+from dcob_jax.runner.checkpoint import fingerprint
+
+__all__ = ["WORLD_AXIS", "Experiment", "RunInterrupted", "Worlds", "batched_chunk", "batched_init",
+           "check_episodes_in_flight", "fingerprint", "make_experiment", "make_shared",
+           "make_train", "make_worlds", "result_from_state", "run", "world_mesh"]

@@ -1,0 +1,83 @@
+"""Checkpoints of a run: the full state of every learner (npz, written atomically), the
+run's fingerprint, the batch layout and the time and batch history so far; and the messages a
+user sees when a checkpoint cannot be resumed."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import zipfile
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dcob_jax.results.io import atomic_savez, json_default
+from dcob_jax.runner.experiment import Experiment
+
+RESTART_HINT = ("remove it, or start afresh with --no-resume (command line) or resume=False "
+                "(dcob_jax.runner.run)")
+
+
+def fingerprint(exp: Experiment, slots_per_chunk: int) -> str:
+    """Identifies a run: a checkpoint resumes only the run that wrote it."""
+    w = exp.worlds
+    blob = json.dumps(dict(meta=exp.metadata, slots=slots_per_chunk,
+                           seed=w.seed.tolist(), set_index=w.set_index.tolist(),
+                           hyper_index=w.hyper_index.tolist()),
+                      sort_keys=True, default=json_default)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def state_arrays(state) -> dict:
+    leaves, _ = jax.tree_util.tree_flatten_with_path(state)
+    return {jax.tree_util.keystr(p): np.asarray(jax.device_get(v)) for p, v in leaves}
+
+
+def state_from_arrays(arrays, template, path: str):
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    out = []
+    for p, v in leaves:
+        k = jax.tree_util.keystr(p)
+        if k not in arrays:
+            raise ValueError(f"resume: {path} lacks the array {k} (written by another version "
+                             f"of the program); {RESTART_HINT}")
+        a = arrays[k]
+        if a.shape != v.shape or a.dtype != v.dtype:
+            raise ValueError(f"resume: {path}: {k} has {a.shape} {a.dtype}, expected {v.shape} "
+                             f"{v.dtype}; {RESTART_HINT}")
+        out.append(jnp.asarray(a))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+def save_checkpoint(path: str, full, *, fp: str, chunks: int, run_s: float, positions, is_pad,
+                    batch_history) -> None:
+    arrays = state_arrays(full)
+    arrays.update(__fingerprint__=np.asarray(fp), __chunks__=np.asarray(chunks),
+                  __run_s__=np.asarray(run_s), __positions__=positions, __is_pad__=is_pad,
+                  __batch_history__=np.asarray(json.dumps(batch_history)))
+    atomic_savez(path, arrays)
+
+
+def load_checkpoint(path: str, template, fp: str) -> dict:
+    """The checkpoint at ``path`` as a dict (state, chunks, run_s, positions, is_pad,
+    batch_history); ValueError with a one-line message if it is another run's or unreadable."""
+    try:
+        z = np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, EOFError, OSError, ValueError) as ex:
+        raise ValueError(f"resume: {path} is not a readable checkpoint (truncated or corrupt: "
+                         f"{type(ex).__name__}); {RESTART_HINT}") from None
+    with z:
+        try:
+            got = str(z["__fingerprint__"])
+            if got != fp:
+                raise ValueError(f"resume: {path} belongs to another run (settings differ); "
+                                 f"{RESTART_HINT}")
+            arrays = {k: z[k] for k in z.files}
+        except (zipfile.BadZipFile, EOFError, OSError, KeyError) as ex:
+            raise ValueError(f"resume: {path} is not a readable checkpoint (truncated or corrupt: "
+                             f"{type(ex).__name__}); {RESTART_HINT}") from None
+    history = json.loads(str(arrays["__batch_history__"])) if "__batch_history__" in arrays else []
+    return dict(state=state_from_arrays(arrays, template, path), chunks=int(arrays["__chunks__"]),
+                run_s=float(arrays["__run_s__"]), positions=np.array(arrays["__positions__"]),
+                is_pad=np.array(arrays["__is_pad__"]), batch_history=history)
