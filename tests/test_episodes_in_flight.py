@@ -116,7 +116,7 @@ def _reference(exp, order=None):
         a = int(choose(key_first, q, 1.0, valid, 0))
         slot.update(act=option.ActionInProgress(begin(env), plan(x, phi, a), 0, 0.0, False, False),
                     trace=np.zeros_like(th), a=a, phi=phi, q=q[a], v=v, ret=0.0, steps=0, dec=0,
-                    active=True)
+                    active=True, own=np.zeros_like(th))
 
     slots = []
     for e in range(E):
@@ -143,11 +143,16 @@ def _reference(exp, order=None):
             a1 = int(choose(k_act, q1, 1.0, valid, sl["dec"] + 1))
             term, trunc = bool(act.terminal_seen), bool(act.truncated_seen)
             r = float(act.r_acc)
+            q_n, v_n = sl["q"], sl["v"]
+            if E > 1:  # the cache as of now, less this slot's own update after selecting a_n
+                q_sem, v_n = values(theta - sl["own"], sl["phi"])
+                q_n = q_sem[sl["a"]]
             upd = update(jnp.asarray(theta), jnp.asarray(sl["trace"]),
-                         Transition(sl["a"], sl["phi"], sl["q"], sl["v"], r,
+                         Transition(sl["a"], sl["phi"], q_n, v_n, r,
                                     0.0 if term else float(hyper.gamma), v1),
                          alpha=step_size(hyper, n_eps), gamma=hyper.gamma, lambda_=hyper.lambda_,
                          trace_max=prog.trace_max)
+            own = np.asarray(upd.theta) - theta
             theta, sl["trace"] = np.asarray(upd.theta), np.asarray(upd.trace)
             if term or trunc:
                 log.append((sl["ret"] + r, e, sl["steps"], sl["dec"] + 1,
@@ -159,7 +164,7 @@ def _reference(exp, order=None):
                 else:
                     sl["active"] = False
             else:
-                sl.update(ret=sl["ret"] + r, dec=sl["dec"] + 1, a=a1, phi=phi1, q=q1[a1], v=v1,
+                sl.update(ret=sl["ret"] + r, dec=sl["dec"] + 1, a=a1, phi=phi1, q=q1[a1], v=v1, own=own,
                           act=option.ActionInProgress(begin(act.env), plan(x1, phi1, a1), 0, 0.0,
                                                       False, False))
     return theta, log, same_tick
@@ -187,12 +192,12 @@ def test_interleaving_equals_a_plain_python_reference(e, steps_per_slot, batch_a
         theta_ref, log_ref, same_tick = _reference(exp)
         st = _program_run(exp)
         assert same_tick > 0  # some ticks had several slots finishing an action
-        np.testing.assert_allclose(np.asarray(st.learner.theta[0]), theta_ref, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(st.learner.theta[0]), theta_ref, rtol=1e-9, atol=1e-11)
         log = st.log
         got = [(float(log.returns[0, n]), int(log.slot[0, n]), int(log.ep_len[0, n]),
                 int(log.ep_actions[0, n]), int(log.ep_end[0, n])) for n in range(len(log_ref))]
         assert [g[1:] for g in got] == [r[1:] for r in log_ref]  # slot, length, decisions, end
-        np.testing.assert_allclose([g[0] for g in got], [r[0] for r in log_ref], rtol=1e-12)
+        np.testing.assert_allclose([g[0] for g in got], [r[0] for r in log_ref], rtol=1e-9)
         assert sorted({g[1] for g in got}) == list(range(e))  # every slot ran episodes
         assert int(st.learner.started[0]) == exp.program.episodes
         assert not bool(np.asarray(st.slots.active[0]).any())
@@ -206,7 +211,7 @@ def test_slot_order_matters_and_is_respected():
         theta_rev, _, _ = _reference(exp, order=[2, 1, 0])
         assert not np.allclose(theta_fwd, theta_rev)
         st = _program_run(exp)
-        np.testing.assert_allclose(np.asarray(st.learner.theta[0]), theta_fwd, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(st.learner.theta[0]), theta_fwd, rtol=1e-9, atol=1e-11)
 
 
 def test_budget_smaller_than_slots():

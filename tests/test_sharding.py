@@ -38,6 +38,12 @@ def test_sharded_equals_unsharded(report):
     assert all(report["same"].values()), report["same"]
 
 
+def test_sharded_equals_unsharded_with_episodes_in_flight():
+    rep = _run_script("sharded_vs_unsharded.py", "2", "12", "3")
+    assert rep["devices"] == 4 and rep["complete"]
+    assert all(rep["same"].values()), rep["same"]
+
+
 def test_world_axis_is_really_partitioned(report):
     assert report["theta_devices"] == 4
     # 9 worlds are padded to 12 on four devices; every batch size is a multiple of 4

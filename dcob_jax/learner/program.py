@@ -18,6 +18,14 @@ Semantics.
   bootstraps per ``bootstrap_at_end``, the episode is logged, the slot's trace is zeroed, and, if
   the learner has not yet started its budget, the slot starts a new episode at once: the first
   action selected at the start state with θ as just updated.
+* The values Q_n = Q(x_n, a_n) and V_n = max_b Q(x_n, b) of the update are those cached when a_n
+  was selected, one update stale as in the paper (``value_cache='cached'``): with one episode in
+  flight the cache misses exactly the slot's own update that followed the selection. With E > 1
+  the cache is brought up to date with the other slots' updates since then (θ as now, less the
+  slot's own update after the selection, kept as the |A|-vector ``dq_own``), so a slot's TD
+  errors see every update but its own last one, as at E = 1. Without this, E slots at the same
+  state would each apply the full δ of a stale cache, an E-fold step that diverges R3 and R4 at
+  E = 4 on Fig. 4.
 * N_eps, the argument of the α and τ schedules, is the learner's number of completed episodes at
   the moment of the decision; a slot that starts a new episode uses the current N_eps (the count
   including the episode it just completed).
@@ -96,6 +104,7 @@ class EpisodeSlot(NamedTuple):
     phi_n: jnp.ndarray  # (K,) φ(x_n), the non-zero row of ∇θ Q(x_n, a_n)
     q_n: jnp.ndarray  # cached Q(x_n, a_n)
     v_n: jnp.ndarray  # cached max_b Q(x_n, b)
+    dq_own: jnp.ndarray  # (|A|,) the change of Q(x_n, ·) by this slot's update after selecting a_n
     ep_return: jnp.ndarray  # return of the episode so far (actions completed)
     ep_steps: jnp.ndarray  # int32 task steps in the episode
     ep_decisions: jnp.ndarray  # int32 completed actions in the episode
@@ -191,7 +200,7 @@ class LearnerProgram:
             act = option.ActionInProgress(self.task.begin_action(env), plan, zero_i, f0,
                                           jnp.zeros((), bool), jnp.zeros((), bool))
             return EpisodeSlot(k, act, jnp.zeros_like(theta), a, phi, q[a], masked_max(q, valid),
-                               f0, zero_i, zero_i, active)
+                               jnp.zeros_like(q), f0, zero_i, zero_i, active)
 
         slots = self._over_slots(init_slot, keys, jnp.arange(e_) < n_)
         learner = LearnerState(theta, zero_i, jnp.asarray(min(e_, n_), jnp.int32),
@@ -247,6 +256,7 @@ class LearnerProgram:
         they cost no extra pass over θ, e or the log."""
         task, slots = self.task, s.slots
         valid = asets.action_mask(aset, self.num_actions)
+        catch_up = self.episodes_in_flight > 1 and self.value_cache == "cached"
 
         # θ-independent inputs of every slot's decision
         def pre(sl: EpisodeSlot):
@@ -277,6 +287,11 @@ class LearnerProgram:
             if self.value_cache == "fresh":
                 q_all = q_values(theta, sl.phi_n)
                 q_n, v_n = q_all[sl.a], masked_max(q_all, valid)
+            elif catch_up:
+                # the cached values brought up to date with the other slots' updates since a_n
+                # was selected: θ as now, less this slot's own update that followed the selection
+                q_all = q_values(theta, sl.phi_n) - sl.dq_own
+                q_n, v_n = q_all[sl.a], masked_max(q_all, valid)
             alpha = jnp.where(do, step_size(hyper, lrn.n_eps), 0.0).astype(self.dtype)
             upd = peng_q_lambda(
                 theta, sl.trace,
@@ -285,6 +300,13 @@ class LearnerProgram:
                 alpha=alpha, gamma=jnp.where(do, hyper.gamma, 1.0),
                 lambda_=jnp.where(do, hyper.lambda_, 1.0), trace_max=self.trace_max)
             delta_q = jnp.where(do, upd.delta_q, 0.0)
+            if catch_up:  # Δθ·φ(x'), the own update's change of the values cached for a1
+                g_dot = jax.nn.one_hot(sl.a, self.num_actions, dtype=self.dtype) * jnp.dot(
+                    jnp.where(do, sl.phi_n, 0.0), phi1_e, precision=jax.lax.Precision.HIGHEST)
+                dq_next = jnp.where(final, 0.0, alpha * (upd.delta_v * q_values(sl.trace, phi1_e)
+                                                         + upd.delta_q * g_dot))
+            else:
+                dq_next = sl.dq_own
             trace = upd.trace * (1.0 - final.astype(self.dtype))  # an episode end zeroes it
             # θ changes only through δ, so a blow-up shows in δ and in V' (scalars)
             size = jnp.maximum(jnp.abs(upd.delta_v), jnp.maximum(jnp.abs(upd.delta_q), jnp.abs(v1)))
@@ -309,7 +331,7 @@ class LearnerProgram:
                 diverged=lrn.diverged | blown,
                 diverged_at=jnp.where(blown & ~lrn.diverged, lrn.n_eps, lrn.diverged_at),
                 max_abs_delta=jnp.maximum(lrn.max_abs_delta, jnp.abs(delta_q)))
-            ys = (do, final, start, trace, jnp.where(final, a0, a1),
+            ys = (do, final, start, trace, dq_next, jnp.where(final, a0, a1),
                   jnp.where(final, q0[a0], q1[a1]), jnp.where(final, masked_max(q0, valid), v1))
             return (lrn, log), ys
 
@@ -318,15 +340,15 @@ class LearnerProgram:
                 return decide(carry, xs)
             any_e = jax.lax.pmax(xs[1].astype(jnp.int32), self.batch_axis) > 0
             skip = (carry, (jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), bool),
-                            xs[2].trace, xs[2].a, xs[2].q_n, xs[2].v_n))
+                            xs[2].trace, xs[2].dq_own, xs[2].a, xs[2].q_n, xs[2].v_n))
             return jax.lax.cond(any_e, lambda: decide(carry, xs), lambda: skip)
 
         e_idx = jnp.arange(self.episodes_in_flight, dtype=jnp.int32)
-        (lrn, log), (do, final, start, trace, a_next, q_next, v_next) = jax.lax.scan(
+        (lrn, log), (do, final, start, trace, dq_next, a_next, q_next, v_next) = jax.lax.scan(
             decide_or_skip, (s.learner, s.log), (e_idx, ended, slots, k_act, k_first, phi1, phi0))
 
         # the next action's plan and the slots' new state, all slots at once
-        def post(sl: EpisodeSlot, do, final, start, trace, a_next, q_next, v_next, key,
+        def post(sl: EpisodeSlot, do, final, start, trace, dq_next, a_next, q_next, v_next, key,
                  x1, phi1, env0, x0, phi0):
             x_start, phi_start = _pick(final, x0, x1), _pick(final, phi0, phi1)
             plan = asets.plan_action(shared.geom, aset, self.statics, x_start, phi_start, a_next)
@@ -336,7 +358,7 @@ class LearnerProgram:
             new = EpisodeSlot(
                 key=key, act=option.ActionInProgress(env, plan, zero_i, f0, jnp.zeros((), bool),
                                                      jnp.zeros((), bool)),
-                trace=trace, a=a_next, phi_n=phi_start, q_n=q_next, v_n=v_next,
+                trace=trace, a=a_next, phi_n=phi_start, q_n=q_next, v_n=v_next, dq_own=dq_next,
                 ep_return=jnp.where(final, f0, sl.ep_return + sl.act.r_acc),
                 ep_steps=jnp.where(final, zero_i, sl.ep_steps),
                 ep_decisions=jnp.where(final, zero_i, sl.ep_decisions + 1),
@@ -344,6 +366,6 @@ class LearnerProgram:
             # the trace is already a no-op where ``do`` is False; keep it out of the select
             return _pick(do, new._replace(trace=sl.trace), sl)._replace(trace=trace)
 
-        slots = self._over_slots(post, slots, do, final, start, trace, a_next, q_next, v_next,
+        slots = self._over_slots(post, slots, do, final, start, trace, dq_next, a_next, q_next, v_next,
                                  key, x1, phi1, env0, x0, phi0)
         return ProgramState(lrn, slots, log)

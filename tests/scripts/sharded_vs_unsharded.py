@@ -14,7 +14,9 @@ from dcob_jax import runner  # noqa: E402
 from dcob_jax.experiments import nav_experiment  # noqa: E402
 
 seeds, episodes = int(sys.argv[1]), int(sys.argv[2])
-exp = nav_experiment("paper", action_sets=["DCOB", "R4", "R16"], seeds=seeds, episodes=episodes)
+e = int(sys.argv[3]) if len(sys.argv) > 3 else 1  # episodes in flight per learner
+exp = nav_experiment("paper", action_sets=["DCOB", "R4", "R16"], seeds=seeds, episodes=episodes,
+                     episodes_in_flight=e)
 one = runner.run(exp, slots_per_chunk=200, progress=False, min_batch=4)
 four = runner.run(exp, slots_per_chunk=200, progress=False, min_batch=4, devices="all")
 
@@ -28,7 +30,7 @@ st = runner.batched_init(program)(keys, h, a, shared)
 st = runner.batched_chunk(program, 5)(st, h, a, shared)
 
 same = {k: bool(np.array_equal(getattr(one, k), getattr(four, k), equal_nan=True))
-        for k in ("returns", "ep_len", "ep_actions", "ep_end", "completed", "diverged")}
+        for k in ("returns", "ep_len", "ep_actions", "ep_end", "completed", "diverged", "ep_slot")}
 print(json.dumps(dict(
     devices=jax.device_count(), same=same, worlds=exp.worlds.size,
     batch_history_one=one.info["batch_history"], batch_history_four=four.info["batch_history"],
