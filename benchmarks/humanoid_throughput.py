@@ -5,6 +5,8 @@ a coarser physics step drifts. One JSON line per measurement (compile time apart
     python -m benchmarks.humanoid_throughput scaling --batches 1,32,256,1024,4096,16384
     python -m benchmarks.humanoid_throughput knobs --batch 1024
     python -m benchmarks.humanoid_throughput drift
+    python -m benchmarks.humanoid_throughput inflight --e 1,8,32,64 --ticks 40 --episodes 2000
+    python -m benchmarks.humanoid_throughput memory --e 1,64
 
 * ``scaling``: bare = a ``lax.scan`` over control ticks, each the task's 25 physics substeps of
   ``vmap(mjx.step)`` under fixed random mirrored targets; pipeline = the runner's compiled chunk
@@ -12,6 +14,10 @@ a coarser physics step drifts. One JSON line per measurement (compile time apart
   same number of ticks. Physics steps/s = worlds × ticks × 25 / run time.
 * ``knobs``: the bare tick under floor-only contacts, fewer solver iterations, CG, and physics
   steps of 0.5 ms and 1 ms (fewer substeps per 5-ms tick).
+* ``inflight``: Fig. 6's 30 learners (10 seeds × DCOB, GRID3, GRID5, crawl) with E episodes in
+  flight each: physics steps/s in total and per learner, completed episodes per minute per
+  learner, decisions/s, compile time, GPU memory; ``--seconds-per-e`` bounds each E's run.
+* ``memory``: the bytes of one learner's state at each E (shapes only, nothing compiled).
 * ``drift``: one open-loop command sequence (random-motion references recorded at 0.2 ms) is
   replayed at 0.5 ms and 1 ms; deviation of joint angles and torso pose from the 0.2 ms run.
 """
@@ -83,8 +89,7 @@ def measure_pipeline(cfg, batch, ticks, repeats, bf, out, action_sets=("DCOB",))
     st1 = compiled(st0, h, a, exp.shared)
     med, times = time_call(compiled, st0, h, a, exp.shared, repeats=repeats, warmup=0)
     w = exp.worlds.size
-    decisions = int(np.asarray(st1.ep_actions).sum() + np.asarray(st1.ep_decisions).sum()
-                    - np.asarray(st0.ep_decisions).sum())
+    decisions = _decisions(st1) - _decisions(st0)
     steps = w * ticks * cfg.substeps
     return emit(dict(bench="humanoid_pipeline", action_sets=list(action_sets), batch=w,
                      ticks=ticks, substeps=cfg.substeps, self_collision=cfg.self_collision,
@@ -93,7 +98,92 @@ def measure_pipeline(cfg, batch, ticks, repeats, bf, out, action_sets=("DCOB",))
                      physics_steps_per_s=steps / med, decisions=decisions,
                      decisions_per_s=decisions / med,
                      us_per_batched_step=med / (ticks * cfg.substeps) * 1e6,
-                     diverged=int(np.asarray(st1.diverged).sum())), out)
+                     diverged=int(np.asarray(st1.learner.diverged).sum())), out)
+
+
+def _decisions(st):
+    """Decisions taken so far: those of completed episodes plus those of episodes in flight."""
+    return int(np.asarray(st.log.ep_actions).sum() + np.asarray(st.slots.ep_decisions).sum())
+
+
+def _state_bytes(tree) -> int:
+    return int(sum(np.prod(l.shape) * np.dtype(l.dtype).itemsize for l in jax.tree.leaves(tree)))
+
+
+def _gpu_memory() -> dict:
+    stats = jax.devices()[0].memory_stats() or {}
+    return {k: int(stats[k]) for k in ("bytes_in_use", "peak_bytes_in_use", "bytes_limit")
+            if k in stats}
+
+
+def inflight(args):
+    """Fig. 6's 30 learners (10 seeds × DCOB, GRID3, GRID5, crawl) at each E: the runner's
+    compiled chunk run for about ``--seconds-per-e`` seconds after its compile; one JSON line per
+    E. Physics steps count every slot of every learner (idle slots of the last round included)."""
+    from dcob_jax import runner
+    from dcob_jax.experiments import humanoid_experiment
+
+    cfg = humanoid_config("crawl", args.preset)
+    t_all = time.perf_counter()
+    for e in (int(x) for x in args.e.split(",")):
+        t_start = time.perf_counter()
+        if t_start - t_all > args.total_s - args.seconds_per_e:  # not enough time left
+            emit(dict(bench="humanoid_inflight", episodes_in_flight=e, skipped="time bound"), args.out)
+            continue
+        exp = humanoid_experiment(cfg, seeds=args.seeds, episodes=args.episodes,
+                                  episodes_in_flight=e, bf=args.bf)
+        keys, h, a = exp.device_inputs()
+        st = jax.block_until_ready(runner.batched_init(exp.program)(keys, h, a, exp.shared))
+        state_bytes = _state_bytes(st)
+        chunk = runner.batched_chunk(exp.program, args.ticks, donate=True)
+        compiled, compile_s = compile_aot(chunk, st, h, a, exp.shared)
+        n0, d0 = int(np.asarray(st.learner.n_eps).sum()), _decisions(st)
+        chunks, run_s = 0, 0.0
+        while chunks == 0 or run_s < args.seconds_per_e:
+            t = time.perf_counter()
+            st = jax.block_until_ready(compiled(st, h, a, exp.shared))
+            run_s += time.perf_counter() - t
+            chunks += 1
+        w = exp.worlds.size
+        ticks = chunks * args.ticks
+        steps = w * e * ticks * cfg.substeps
+        done = int(np.asarray(st.learner.n_eps).sum()) - n0
+        decisions = _decisions(st) - d0
+        emit(dict(bench="humanoid_inflight", learners=w, episodes_in_flight=e, worlds=w * e,
+                  action_sets=list(exp.bundle.names), num_actions=exp.bundle.max_actions,
+                  num_bfs=exp.program.num_features, ticks=ticks, chunks=chunks,
+                  ticks_per_chunk=args.ticks, compile_s=compile_s, run_s=run_s,
+                  physics_steps_per_s=steps / run_s,
+                  physics_steps_per_s_per_learner=steps / run_s / w,
+                  sim_seconds_per_s_per_learner=e * ticks * cfg.tick_s / run_s,
+                  completed_episodes=done,
+                  episodes_per_min_per_learner=done / run_s * 60 / w,
+                  decisions=decisions, decisions_per_s=decisions / run_s,
+                  state_bytes_per_learner=state_bytes // w, gpu_memory=_gpu_memory(),
+                  diverged=int(np.asarray(st.learner.diverged).sum()),
+                  wall_s=time.perf_counter() - t_start), args.out)
+
+
+def memory(args):
+    """Bytes of one learner's state at each E (no compile: shapes only), per action set."""
+    from dcob_jax import runner
+    from dcob_jax.experiments import humanoid_experiment
+
+    cfg = humanoid_config("crawl", args.preset)
+    for sets in (("DCOB",), ("DCOB", "GRID3", "GRID5")):
+        for e in (int(x) for x in args.e.split(",")):
+            exp = humanoid_experiment(cfg, action_sets=sets, seeds=1, episodes=args.episodes,
+                                      episodes_in_flight=e, bf=args.bf)
+            keys, h, a = exp.device_inputs()
+            shape = jax.eval_shape(runner.batched_init(exp.program), keys, h, a, exp.shared)
+            per = _state_bytes(shape) // exp.worlds.size
+            slots = _state_bytes(shape.slots) // exp.worlds.size
+            trace = _state_bytes(shape.slots.trace) // exp.worlds.size
+            emit(dict(bench="humanoid_state_memory", action_sets=list(sets), episodes_in_flight=e,
+                      num_actions=exp.bundle.max_actions, num_bfs=exp.program.num_features,
+                      episodes=args.episodes, bytes_per_learner=per, slot_bytes_per_learner=slots,
+                      trace_bytes_per_learner=trace, theta_bytes=_state_bytes(shape.learner.theta)
+                      // exp.worlds.size, bytes_30_learners=30 * per), args.out)
 
 
 def scaling(args):
@@ -186,7 +276,7 @@ def drift(args):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("what", choices=["scaling", "knobs", "drift"])
+    p.add_argument("what", choices=["scaling", "knobs", "drift", "inflight", "memory"])
     p.add_argument("--preset", default="paper")
     p.add_argument("--batches", default="1,32,256,1024,4096,16384")
     p.add_argument("--pipeline-batches", default="", help="subset of --batches for the pipeline")
@@ -198,10 +288,18 @@ def main():
     p.add_argument("--episodes", type=int, default=16)
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--e", default="1,8,32,64", help="episodes in flight per learner (inflight, memory)")
+    p.add_argument("--seeds", type=int, default=10, help="seeds per action set (inflight)")
+    p.add_argument("--seconds-per-e", type=float, default=60.0,
+                   help="run time per E after its compile (inflight)")
+    p.add_argument("--total-s", type=float, default=1e9,
+                   help="start no further E after this many seconds (inflight)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     selected_knobs(args.variants)  # a misspelt tag fails here, before any compile
-    dict(scaling=scaling, knobs=knobs, drift=drift)[args.what](args)
+    if args.what in ("inflight", "memory"):
+        [int(x) for x in args.e.split(",")]  # a malformed --e fails before any compile
+    dict(scaling=scaling, knobs=knobs, drift=drift, inflight=inflight, memory=memory)[args.what](args)
 
 
 if __name__ == "__main__":

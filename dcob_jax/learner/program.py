@@ -344,8 +344,10 @@ class LearnerProgram:
             return jax.lax.cond(any_e, lambda: decide(carry, xs), lambda: skip)
 
         e_idx = jnp.arange(self.episodes_in_flight, dtype=jnp.int32)
+        # the scan slices only what a decision reads (not the environments)
+        slim = slots._replace(act=slots.act._replace(env=None, plan=None))
         (lrn, log), (do, final, start, trace, dq_next, a_next, q_next, v_next) = jax.lax.scan(
-            decide_or_skip, (s.learner, s.log), (e_idx, ended, slots, k_act, k_first, phi1, phi0))
+            decide_or_skip, (s.learner, s.log), (e_idx, ended, slim, k_act, k_first, phi1, phi0))
 
         # the next action's plan and the slots' new state, all slots at once
         def post(sl: EpisodeSlot, do, final, start, trace, dq_next, a_next, q_next, v_next, key,
