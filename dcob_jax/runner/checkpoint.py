@@ -15,8 +15,7 @@ import numpy as np
 from dcob_jax.results.io import atomic_savez, json_default
 from dcob_jax.runner.experiment import Experiment
 
-RESTART_HINT = ("remove it, or start afresh with --no-resume (command line) or resume=False "
-                "(dcob_jax.runner.run)")
+RESTART_HINT = "remove it, or start over: --no-resume (command line), resume=False (runner.run)"
 
 
 def fingerprint(exp: Experiment, slots_per_chunk: int) -> str:
