@@ -39,7 +39,7 @@ def test_sharded_equals_unsharded(report):
 
 
 def test_sharded_equals_unsharded_with_episodes_in_flight():
-    rep = _run_script("sharded_vs_unsharded.py", "2", "12", "3")
+    rep = _run_script("sharded_vs_unsharded.py", "3", "12", "3")
     assert rep["devices"] == 4 and rep["complete"]
     assert all(rep["same"].values()), rep["same"]
 

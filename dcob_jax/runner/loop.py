@@ -205,7 +205,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
 
     Timings in ``info``: ``run_s`` is this call's chunk time, ``total_run_s`` adds the earlier
     calls of a resumed run, ``batch_history`` covers every call. Calling it again on a finished run
-    runs nothing (``chunks_this_call`` 0, ``run_s`` 0) and leaves the files as they are.
+    runs nothing and says so (``chunks_this_call`` 0, ``run_s`` 0, ``total_run_s`` unchanged).
 
     Ctrl-C (KeyboardInterrupt) saves the last complete chunk (if not yet written) and raises
     :class:`RunInterrupted`, whose message is the one line telling how to resume.
@@ -335,7 +335,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
                 total_run_s=prior_run_s + run_s, slots=chunks_done * slots_per_chunk,
                 batch_history=history,
                 complete=bool(np.all((full.learner.n_eps >= program.episodes) | full.learner.diverged)))
-    if paths and (ran > 0 or not os.path.exists(paths["npz"])):
+    if paths:
         _write(paths, full, positions, is_pad, w, info, chunks_done, run_s, prior_run_s, fp,
                checkpoint, history)
     return result_from_state(full, w, info)
