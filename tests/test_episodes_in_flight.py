@@ -292,3 +292,23 @@ def test_bad_episodes_in_flight_humanoid():
     from dcob_jax.experiments import humanoid_experiment
     with pytest.raises(ValueError, match="episodes_in_flight: got 0"):
         humanoid_experiment("crawl", episodes_in_flight=0)
+
+
+@pytest.mark.slow
+@pytest.mark.mjx
+def test_humanoid_with_episodes_in_flight():
+    """A tiny crawl with E = 2: every episode completes, both slots run episodes, the log is in
+    completion order and the budget is kept."""
+    pytest.importorskip("mujoco")
+    from dcob_jax.experiments import humanoid_experiment
+    from dcob_jax.presets import humanoid_config
+
+    from e1_cases import _small_humanoid_basis
+
+    cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)
+    exp = humanoid_experiment(cfg, action_sets=["DCOB", "GRID3"], seeds=1, episodes=3,
+                              bf=_small_humanoid_basis(), episodes_in_flight=2)
+    res = runner.run(exp, slots_per_chunk=40, progress=False, compact=False)
+    assert res.info["complete"] and np.all(res.completed == 3) and not res.diverged.any()
+    assert np.all(np.isfinite(res.returns)) and np.all(res.ep_end & END_TRUNCATED)
+    assert all(sorted(set(row.tolist())) == [0, 1] for row in res.ep_slot)
