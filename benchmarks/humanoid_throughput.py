@@ -230,7 +230,7 @@ def knobs(args):
 
 def drift(args):
     """Replay one open-loop reference sequence at coarser physics steps; compare trajectories."""
-    from dcob_jax.humanoid import random_motion as rm
+    from dcob_jax.bf import random_motion as rm
 
     base = humanoid_config("crawl", args.preset)
     ticks = int(round(args.seconds / base.tick_s))

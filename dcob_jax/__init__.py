@@ -51,7 +51,8 @@ _LAZY = {
     "EpisodeLog": "learner.program",
     "make_experiment": "runner", "make_train": "runner", "run": "runner",
     "RunInterrupted": "runner", "RunResult": "results.io",
-    "nav_experiment": "experiments",
+    "nav_experiment": "experiments", "humanoid_experiment": "experiments",
+    "LONG_RUN": "presets", "ChunkReport": "runner",
     "format_summary": "results", "load_result": "results", "summarise": "results",
     "plot_learning_curves": "plots",
 }
@@ -78,12 +79,12 @@ def __dir__():
 
 
 __all__ = [
-    "BasisSet", "DCOBSet", "EpisodeLog", "EpisodeSlot", "GridSet", "HumanoidConfig",
+    "BasisSet", "ChunkReport", "DCOBSet", "LONG_RUN", "EpisodeLog", "EpisodeSlot", "GridSet", "HumanoidConfig",
     "LearnerConfig", "LearnerHyper", "LearnerProgram", "LearnerState", "NavConfig",
     "ProgramState", "RadialSet", "RunInterrupted", "RunResult", "Transition", "boltzmann_sample",
     "cpu_batch_invariance", "features", "format_summary", "humanoid_config", "jittered_grid",
     "load_ngnet", "load_result", "log_gaussians", "make_basis_set", "make_experiment",
-    "make_train", "nav_config", "nav_experiment", "navigation", "nearest_bf_distances",
+    "make_train", "nav_config", "nav_experiment", "humanoid_experiment", "navigation", "nearest_bf_distances",
     "peng_q_lambda", "plan_action", "plot_learning_curves", "q_values", "run", "save_ngnet",
     "step_size", "summarise", "temperature",
 ]

@@ -242,15 +242,12 @@ class ActionSetBundle:
 
 
 def build_action_sets(specs: Sequence[ActionSetSpec], basis: BasisSet, d_n: np.ndarray,
-                      statics: ActionStatics, *, table_mode_of=None) -> ActionSetBundle:
+                      statics: ActionStatics) -> ActionSetBundle:
     """Stack the parameters of several action sets over one basis set.
 
     Each set's command flags come from its spec: radial actions are direct commands; a grid
     frees the uncontrolled joints ('free') and re-references each joint ('per_tick').
-    ``table_mode_of`` is accepted and ignored (the former callback into the task; callers are
-    dropping it).
     """
-    del table_mode_of
     k = basis.num_units
     p = len(statics.c_p)
     sizes = [num_actions(s, k) for s in specs]

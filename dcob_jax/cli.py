@@ -323,6 +323,16 @@ def _humanoid_parser() -> argparse.ArgumentParser:
                    help="control ticks per compiled chunk; results are saved after each")
     p.add_argument("--devices", type=_devices, default=None, metavar="all",
                    help="'all': shard the worlds over every local device (default: one device)")
+    p.add_argument("--backend", default="mjx", choices=("mjx", "native"),
+                   help="physics engine: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
+    p.add_argument("--threads", type=_int_at_least(1), default=None, metavar="N",
+                   help="native backend: CPU threads for the physics (default: all cores)")
+    p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
+                   help="episodes each learner runs at once (1: the paper's algorithm)")
+    p.add_argument("--long-run", action="store_true",
+                   help="the recommended long-run physics: contact pairs, 0.5 ms, Newton 4/4")
+    p.add_argument("--max-minutes", type=float, default=None, metavar="M",
+                   help="stop (resumably) after the chunk that passes M minutes of running")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
     p.add_argument("--smooth", type=_int_at_least(1), default=20, metavar="N",
                    help="moving average (episodes) in the plot; 1: none")
@@ -336,11 +346,15 @@ def _humanoid(args) -> int:
     import_mjx()  # a missing extra is one line, before anything else
     from dcob_jax.experiments import (HUMANOID_ACTION_SETS, default_humanoid_bf, humanoid_action_sets,
                                       load_basis)
-    from dcob_jax.presets import humanoid_config
+    from dcob_jax.presets import LONG_RUN, humanoid_config
 
     names = HUMANOID_ACTION_SETS if args.action_sets is None else args.action_sets.split(",")
+    if args.max_minutes is not None and not args.max_minutes > 0:
+        raise UsageError(f"--max-minutes: got {args.max_minutes}; expected a positive number")
+    threads = args.threads or os.cpu_count() or 1
     try:
-        cfg = humanoid_config(args.task, args.preset, **overrides)
+        cfg = humanoid_config(args.task, args.preset, **{**(LONG_RUN if args.long_run else {}),
+                                                          **overrides})
         humanoid_action_sets(names, cfg)
         load_basis(default_humanoid_bf(cfg.preset) if args.bf is None else args.bf, dim=21)
     except ValueError as e:
@@ -355,21 +369,41 @@ def _humanoid(args) -> int:
     try:
         with quiet_warp():
             exp = humanoid_experiment(cfg, action_sets=names, seeds=args.seeds,
-                                      episodes=args.episodes, bf=args.bf)
+                                      episodes=args.episodes, bf=args.bf, backend=args.backend,
+                                      threads=threads,
+                                      episodes_in_flight=args.episodes_in_flight)
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     t0 = time.perf_counter()
-    res = _run(exp, args, out, args.task, overrides, devices=args.devices)
+    print(f"[{args.task}] {exp.worlds.size} learners x {exp.program.episodes} episodes, "
+          f"backend {args.backend}" + (f" ({threads} threads)" if args.backend == "native" else "")
+          + f", E = {args.episodes_in_flight}, physics {cfg.physics_dt * 1e3:g} ms, "
+          f"contacts {cfg.self_collision}, Newton {cfg.solver_iterations}/{cfg.ls_iterations}",
+          file=sys.stderr, flush=True)
+    res = _run(exp, args, out, args.task, overrides, devices=args.devices, save_theta=True,
+               max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
+               on_chunk=None if args.quiet else
+               (lambda r: print("\n" + r.line(), file=sys.stderr, flush=True)))
     wall = time.perf_counter() - t0
+    if not res.info.get("complete", True):
+        print(f"stopped after --max-minutes with {int(res.completed.sum())} episodes complete; "
+              f"run the same command again to continue", file=sys.stderr)
     rows = summarise(res)
     png = plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
                                title=f"{args.task}, {args.preset} preset, mean of {args.seeds} runs")
     table = _write_summary(out, args.task, f"Humanoid {args.task} ({args.preset} preset, "
                            f"{args.seeds} seeds, {res.returns.shape[1]} episodes)", rows, res, wall)
+    from dcob_jax.plots import figure_report
+
+    fig = figure_report(res, task=args.task, out_dir=out, stem=args.task + "_figure")
     print(table)
+    for c in fig.get("claims", []):
+        print(f"claim {c['id']}: {c['verdict']} — {c['paper']}")
     print(f"\ncompile {res.info['compile_s']:.1f} s, run {res.info['run_s']:.1f} s, "
           f"wall {wall:.1f} s on {res.info['environment']['device_kind']}")
-    print(f"results: {os.path.join(out, args.task + '.npz')}\nplot: {png}")
+    print(f"results: {os.path.join(out, args.task + '.npz')}\nplot: {png}\n"
+          f"figure: {os.path.join(out, args.task + '_figure.png')} (and .md: claims)\n"
+          f"learners: {os.path.join(out, args.task + '_theta.npz')} (python -m dcob_jax.humanoid.replay)")
     return 0
 
 

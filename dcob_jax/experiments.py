@@ -12,13 +12,14 @@ from typing import Sequence
 import jax.numpy as jnp
 
 from dcob_jax import action_sets as asets
+from dcob_jax.checks import check_choice, check_positive_int
 from dcob_jax import navigation
 from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.navigation import NavConfig
 from dcob_jax.presets import humanoid_config, nav_config, to_dict
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import BasisSet, jittered_grid
-from dcob_jax.ngnet_file import load_ngnet
+from dcob_jax.bf.dat_format import load_ngnet
 from dcob_jax.runner.experiment import Experiment, check_episodes_in_flight, make_experiment
 
 FIG4_ACTION_SETS = ("DCOB", "R3", "R4", "R6", "R8", "R16", "R32", "R64")
@@ -84,7 +85,7 @@ def nav_experiment(cfg: NavConfig | str = "paper", *, action_sets: Sequence[str]
     return make_experiment(
         task, specs, basis, d_n, cfg.learner, distance_norm=cfg.distance_norm,
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
-        table_mode_of=navigation.table_mode, dtype=dtype, policy=policy,
+        dtype=dtype, policy=policy,
         episodes_in_flight=episodes_in_flight, metadata=dict(config=to_dict(cfg), bf=bf_info))
 
 
@@ -123,7 +124,8 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
                         episodes: int | None = None, bf: str | BasisSet | None = None,
                         hypers=None, steps_per_slot: int = 1, skip_idle_decisions: bool = True,
                         phys=None, dtype=jnp.float32, policy=None,
-                        episodes_in_flight: int = 1) -> Experiment:
+                        episodes_in_flight: int = 1, backend: str = "mjx",
+                        threads: int = 1) -> Experiment:
     """The crawl or jump comparison (Figs. 6, 8): DCOB, GRID3, GRID5 × seeds in one program.
 
     One slot is one 5-ms control tick (the physics dominates; a decision is taken only at the
@@ -131,9 +133,13 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
     batch finishes an action skips the decision work altogether). Episodes default to the spec's
     2000 (crawl) and 5000 (jump). ``bf``: a .dat file or BasisSet of dimension 21; default: the
     shipped EM-generated set of the preset. ``episodes_in_flight``: E, episodes each learner runs
-    at once, each on its own MJX world (1: the paper's algorithm).
+    at once, each on its own world (1: the paper's algorithm). ``backend``: ``'mjx'`` (MJX-JAX,
+    on whatever device JAX uses) or ``'native'`` (C MuJoCo in the shared formulation on
+    ``threads`` CPU threads, :mod:`dcob_jax.humanoid.native`); recorded in the metadata.
     """
     check_episodes_in_flight(episodes_in_flight)
+    check_choice("backend", backend, ("mjx", "native"))
+    check_positive_int("threads", threads)
     if isinstance(cfg, str):
         cfg = humanoid_config(cfg, preset)
     specs = humanoid_action_sets(action_sets, cfg)  # validated before anything is built
@@ -143,10 +149,10 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
     from dcob_jax.humanoid import env as henv
 
     d_n = nearest_bf_distances(basis, "l2")
-    task = henv.make_task(cfg, phys)
+    task = henv.make_task(cfg, phys, backend=backend, threads=threads)
     return make_experiment(
         task, specs, basis, d_n, cfg.learner, distance_norm="l2",
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
-        steps_per_slot=steps_per_slot, table_mode_of=henv.table_mode, dtype=dtype,
+        steps_per_slot=steps_per_slot, dtype=dtype,
         batch_axis=skip_idle_decisions, policy=policy, episodes_in_flight=episodes_in_flight,
-        metadata=dict(config=to_dict(cfg), bf=bf_info))
+        metadata=dict(config=to_dict(cfg), bf=bf_info, backend=backend, threads=threads))

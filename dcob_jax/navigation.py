@@ -175,10 +175,3 @@ def make_task(cfg: NavConfig, dtype=jnp.float32) -> Task:
         max_episode_steps=cfg.time_limit_steps,
         reset=lambda key: reset(dtype), observe=lambda s: s.pos, begin_action=lambda s: s,
         step=step, info=dict(preset=cfg.preset), deterministic_reset=True)
-
-
-def table_mode(spec) -> int:
-    """Deprecated, ignored: action_sets.build_action_sets sets ``ActionPlan.direct`` for radial
-    sets itself. Kept only while experiments.py still passes it as ``table_mode_of``."""
-    del spec
-    return MODE_DIRECT

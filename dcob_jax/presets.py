@@ -20,7 +20,16 @@ from dcob_jax.humanoid.config import HUMANOID_TASKS, HumanoidConfig
 from dcob_jax.learner.config import LEARNER_FIELDS, LearnerConfig
 from dcob_jax.navigation import NavConfig
 
-__all__ = ["PRESETS", "humanoid_config", "nav_config", "to_dict"]
+__all__ = ["LONG_RUN", "PRESETS", "humanoid_config", "nav_config", "to_dict"]
+
+# The recommended simulation settings for long humanoid runs on either engine (issue 13's physics
+# study, docs/humanoid_throughput.md "Physics for deep runs"): explicit contact pairs (bitwise the
+# all-pairs trajectories in every surveyed episode), a 0.5-ms physics step (closed-loop crawl and
+# jump returns within one standard error of 0.2 ms, falls in the same episodes) and Newton 4/4
+# (bitwise-equal returns in the survey). Apply with humanoid_config(task, preset, **LONG_RUN) or
+# ``dcob-humanoid --long-run``; every result records the settings it ran with.
+LONG_RUN = dict(self_collision="pairs", physics_dt=0.0005, substeps=10, solver_iterations=4,
+                ls_iterations=4)
 
 
 def _split_overrides(overrides: dict) -> tuple[dict, dict]:

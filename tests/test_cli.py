@@ -165,12 +165,16 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--slots-per-chunk", "0"], "--slots-per-chunk: got 0"),
     (["--smooth", "-1"], "--smooth: got -1"),
     (["--devices", "foo"], "--devices: got 'foo'"),
+    (["--episodes-in-flight", "0"], "--episodes-in-flight: got 0"),
+    (["--threads", "0"], "--threads: got 0"),
+    (["--backend", "warp"], "--backend"),
+    (["--max-minutes", "0"], "--max-minutes: got 0"),
 ]
 
 
 @pytest.mark.parametrize("argv, expected", HUMANOID_BAD_ARGS, ids=[" ".join(a) for a, _ in HUMANOID_BAD_ARGS])
 def test_humanoid_bad_flags_are_one_line(argv, expected, capsys, monkeypatch):
-    if argv[0] == "--task":
+    if argv[0] in ("--task", "--max-minutes"):
         pytest.importorskip("mujoco")
     import dcob_jax.experiments
     import dcob_jax.runner
@@ -322,3 +326,4 @@ def test_real_sigint_ends_with_one_line_and_the_same_command_resumes(tmp_path):
                         text=True, timeout=600)
     assert p2.returncode == 0, p2.stderr
     assert json.loads((out / "nav.json").read_text())["resumed_from_chunk"] >= 1
+

@@ -8,7 +8,7 @@ import pytest
 from dcob_jax import action_sets as asets
 from dcob_jax import dcob
 from dcob_jax.ngnet import features, make_basis_set, to_device
-from dcob_jax.ngnet_file import load_ngnet
+from dcob_jax.bf import load_ngnet
 
 TICK = 0.005
 

@@ -80,7 +80,7 @@ def _tiny(episodes_in_flight, steps_per_slot, batch_axis=False, episodes=7, sets
     return runner.make_experiment(
         task, nav_action_sets(list(sets), cfg), basis, d_n, cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=1,
-        episodes=episodes, steps_per_slot=steps_per_slot, table_mode_of=navigation.table_mode,
+        episodes=episodes, steps_per_slot=steps_per_slot,
         dtype=jnp.float64, batch_axis=batch_axis, policy=_policy,
         episodes_in_flight=episodes_in_flight)
 

@@ -24,7 +24,6 @@ import pytest
 mujoco = pytest.importorskip("mujoco")
 mjx = pytest.importorskip("mujoco.mjx")
 
-from dcob_jax.action_sets import DCOBSet, GridSet  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.humanoid import env, model as hm  # noqa: E402
 
@@ -327,15 +326,6 @@ def test_control_targets(phys_paper, mode):
         want[left] = want[right] = ref
     want[uncontrolled] = q17[uncontrolled] if mode & 1 else 0.0
     np.testing.assert_allclose(got, want, atol=1e-6)
-
-
-def test_table_mode():
-    assert env.table_mode(GridSet(3, PI / 12, 20, uncontrolled="free")) == env.MODE_FREE == 1
-    assert env.table_mode(GridSet(3, PI / 12, 20, uncontrolled="hold_zero")) == 0
-    assert env.table_mode(DCOBSet((0.075, 0.1, 0.2))) == 0
-    # the original's per-tick grid: every driven joint re-referenced to its own angle, joints free
-    per_tick = GridSet(3, PI / 12, 20, reference="per_tick", uncontrolled="free")
-    assert env.table_mode(per_tick) == env.MODE_FREE | env.MODE_OWN_REFERENCE == 3
 
 
 # --------------------------------------------------------------------------------------------

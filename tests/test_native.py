@@ -402,7 +402,7 @@ def test_action_plan_flags_come_from_the_specs():
     specs = [asets.DCOBSet((0.1,)), asets.GridSet(3, 0.2, 20),
              asets.GridSet(3, 0.2, 20, uncontrolled="free"),
              asets.GridSet(3, 0.2, 20, reference="per_tick", uncontrolled="free")]
-    bundle = asets.build_action_sets(specs, basis, np.ones(2), st, table_mode_of=lambda s: 99)
+    bundle = asets.build_action_sets(specs, basis, np.ones(2), st)
     geom = asets.ActionData(jnp.zeros((2, 5)), jnp.ones(2), jnp.asarray(bundle.tables))
     x, phi = jnp.zeros(5), jnp.array([0.5, 0.5])
     modes = []

@@ -16,7 +16,7 @@ from dcob_jax import navigation as nav
 from dcob_jax.presets import nav_config
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import features, to_device
-from dcob_jax.ngnet_file import load_ngnet
+from dcob_jax.bf import load_ngnet
 
 STEPS = [  # (x, u, x' by preset, r without the out penalty)
     ((-0.75, 0.01), (0, -0.03), {"paper": (-0.759999, 0.01)}, -2.25e-4),
@@ -83,7 +83,7 @@ def _run_open_loop(reference_dat, cfg, spec, actions, max_actions=None):
     d_n = nearest_bf_distances(basis, cfg.distance_norm)
     task = nav.make_task(cfg, jnp.float64)
     st = asets.ActionStatics(task.c_p, task.c_d, task.dt, cfg.distance_norm, cfg.reference_offset)
-    bundle = asets.build_action_sets([spec], basis, d_n, st, table_mode_of=nav.table_mode)
+    bundle = asets.build_action_sets([spec], basis, d_n, st)
     p = asets.ActionSetParams(*(jnp.asarray(v[0]) for v in bundle.params))
     b = to_device(basis, jnp.float64)
     geom = asets.ActionData(b.mu, jnp.asarray(d_n), jnp.asarray(bundle.tables))

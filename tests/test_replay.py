@@ -22,7 +22,7 @@ from dcob_jax.dcob import nearest_bf_distances  # noqa: E402
 from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
 from dcob_jax.humanoid import render, replay as rp  # noqa: E402
-from dcob_jax.ngnet_file import load_ngnet  # noqa: E402
+from dcob_jax.bf import load_ngnet  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 
 BF = default_humanoid_bf("paper")

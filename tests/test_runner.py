@@ -205,7 +205,7 @@ def test_gamma_outside_range(gamma):
 
 def test_bf_file_of_wrong_dimension(tmp_path):
     from dcob_jax.ngnet import make_basis_set
-    from dcob_jax.ngnet_file import save_ngnet, units_from_basis
+    from dcob_jax.bf import save_ngnet, units_from_basis
 
     path = tmp_path / "three_d.dat"
     save_ngnet(path, units_from_basis(make_basis_set(np.zeros((2, 3)) + [[0], [1]], np.stack([np.eye(3)] * 2))))
@@ -297,7 +297,7 @@ def test_a_finished_chunk_skips_its_ticks():
         navigation.make_task(cfg), nav_action_sets(["R4"], cfg), basis,
         nearest_bf_distances(basis, cfg.distance_norm), cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=2,
-        episodes=2, steps_per_slot=1, table_mode_of=navigation.table_mode)
+        episodes=2, steps_per_slot=1)
     keys, h, a = exp.device_inputs()
     chunk = runner.batched_chunk(exp.program, 400, donate=False)
     st = chunk(runner.batched_init(exp.program)(keys, h, a, exp.shared), h, a, exp.shared)
@@ -305,3 +305,26 @@ def test_a_finished_chunk_skips_its_ticks():
     again = chunk(st, h, a, exp.shared)
     for x, y in zip(jax.tree.leaves(st), jax.tree.leaves(again)):
         assert np.array_equal(np.asarray(x), np.asarray(y), equal_nan=True)
+
+
+def test_max_seconds_stops_resumably_and_on_chunk_reports(small_exp, tmp_path):
+    """A time-bounded call stops after its first chunk (any chunk takes > 1e-9 s), stays
+    resumable and the resumed run equals an uninterrupted one; the per-chunk reports count the
+    episodes of each action set and never exceed the budget."""
+    reports = []
+    part = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
+                      max_seconds=1e-9, on_chunk=reports.append, min_batch=2)
+    assert not part.info["complete"] and part.info["chunks"] == 1 and len(reports) == 1
+    r = reports[0]
+    assert set(r.episodes) == {"DCOB", "R4", "R16"} and all(v == 75 for v in r.budget.values())
+    for name, sel in (("DCOB", 0), ("R4", 1), ("R16", 2)):
+        assert r.episodes[name] == int(part.completed[part.labels["set_index"] == sel].sum())
+    assert "chunk 1:" in r.line() and "DCOB" in r.line()
+    rest = []
+    done = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
+                      on_chunk=rest.append, min_batch=2)
+    assert done.info["complete"] and rest[-1].episodes == rest[-1].budget
+    whole = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2)
+    assert np.array_equal(done.returns, whole.returns, equal_nan=True)
+    with pytest.raises(ValueError, match="max_seconds"):
+        runner.run(small_exp, max_seconds=0, progress=False)

@@ -16,7 +16,7 @@ The names below are imported on first use, so ``dcob_jax.humanoid.config`` works
 import importlib
 
 _LAZY = {
-    "HumanoidState": "env", "make_task": "env", "table_mode": "env",
+    "HumanoidState": "env", "make_task": "env",
     "Physics": "model", "initial_data": "model", "make_physics": "model", "physics_tick": "model",
 }
 

@@ -146,18 +146,6 @@ class HumanoidState(NamedTuple):
     diverged: jnp.ndarray
 
 
-def table_mode(spec) -> int:
-    """Deprecated, ignored by action_sets.build_action_sets, which now sets the plan's
-    ``free_uncontrolled`` / ``own_reference`` from the GridSet itself; kept only while
-    experiments.py still passes it as ``table_mode_of``. The code it returns is the one
-    ``ActionPlan.mode`` hands to :func:`step`: bit 0 (MODE_FREE) free uncontrolled joints,
-    bit 1 (MODE_OWN_REFERENCE) each driven joint re-referenced to its own angle (§11.2)."""
-    mode = MODE_FREE if getattr(spec, "uncontrolled", "hold_zero") == "free" else MODE_HOLD_ZERO
-    if getattr(spec, "reference", "fixed") == "per_tick":
-        mode |= MODE_OWN_REFERENCE
-    return mode
-
-
 class NativeData(NamedTuple):
     """The physics state of one world on the native backend.
 

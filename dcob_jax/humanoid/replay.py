@@ -19,7 +19,7 @@ Three pieces, usable apart:
           --out docs/fig7                     # render it where OpenGL works (EGL, OSMesa)
 
 The decision rule is the learner's, function for function: at an action's end, φ(x) (eq. 3,
-:func:`dcob_jax.ngnet.features`), Q = θφ (eq. 1, :func:`dcob_jax.q_lambda.q_values`), an action
+:func:`dcob_jax.ngnet.features`), Q = θφ (eq. 1, :func:`dcob_jax.learner.q_lambda.q_values`), an action
 among the valid ones (:func:`dcob_jax.action_sets.action_mask`), its plan at x
 (:func:`dcob_jax.action_sets.plan_action`: DCOB eqs. 4–12, grid eqs. 33–35) and, at every 5-ms
 tick, the command :func:`dcob_jax.action_sets.step_reference` handed to the task's ``step``.
@@ -52,7 +52,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import action_sets as asets
-from dcob_jax import q_lambda
+from dcob_jax.learner import boltzmann, q_lambda
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.humanoid.config import HUMANOID_TASKS, HumanoidConfig
 from dcob_jax.learner.config import LearnerConfig
@@ -388,7 +388,7 @@ def greedy_action(q, valid):
 def _basis(bf) -> BasisSet:
     if isinstance(bf, BasisSet):
         return bf
-    from dcob_jax.ngnet_file import load_ngnet
+    from dcob_jax.bf.dat_format import load_ngnet
 
     return load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
 
@@ -434,7 +434,7 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
         if greedy:
             a = greedy_action(q, valid)
         else:
-            a = q_lambda.boltzmann_sample(key, q, jnp.asarray(tau, dtype), valid)
+            a = boltzmann.boltzmann_sample(key, q, jnp.asarray(tau, dtype), valid)
         plan = asets.plan_action(geom, params, statics, x, phi, a)
         return task.begin_action(env), plan, a, q[a]
 

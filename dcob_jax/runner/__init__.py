@@ -4,10 +4,10 @@
 
 from dcob_jax.runner.experiment import (WORLD_AXIS, Experiment, Worlds, check_episodes_in_flight,
                                         make_experiment, make_shared, make_worlds)
-from dcob_jax.runner.loop import (RunInterrupted, batched_chunk, batched_init, make_train,
+from dcob_jax.runner.loop import (ChunkReport, RunInterrupted, batched_chunk, batched_init, make_train,
                                   result_from_state, run, world_mesh)
 from dcob_jax.runner.checkpoint import fingerprint
 
-__all__ = ["WORLD_AXIS", "Experiment", "RunInterrupted", "Worlds", "batched_chunk", "batched_init",
+__all__ = ["WORLD_AXIS", "ChunkReport", "Experiment", "RunInterrupted", "Worlds", "batched_chunk", "batched_init",
            "check_episodes_in_flight", "fingerprint", "make_experiment", "make_shared",
            "make_train", "make_worlds", "result_from_state", "run", "world_mesh"]

@@ -11,7 +11,7 @@ arguments, never closed over) and the parameters of its own action set
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable, Sequence
+from typing import Sequence
 
 import jax
 import jax.numpy as jnp
@@ -126,7 +126,7 @@ def make_shared(task, basis: BasisSet, d_n: np.ndarray, tables: np.ndarray, dtyp
 def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet, d_n: np.ndarray,
                     learner: LearnerConfig, *, distance_norm: str, reference_offset: int,
                     seeds, episodes: int, hypers=None, steps_per_slot: int | None = None,
-                    table_mode_of: Callable | None = None, dtype=jnp.float32,
+                    dtype=jnp.float32,
                     batch_axis: bool = False, policy=None, metadata: dict | None = None,
                     episodes_in_flight: int = 1) -> Experiment:
     """Assemble an experiment from a task, action-set specs and a basis set (validated first).
@@ -140,7 +140,7 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
         raise ValueError(f"basis: units of dimension {basis.dim}; the {task.name} task's state "
                          f"has dimension {task.state_dim}")
     statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, distance_norm, reference_offset)
-    bundle = asets.build_action_sets(specs, basis, d_n, statics, table_mode_of=table_mode_of)
+    bundle = asets.build_action_sets(specs, basis, d_n, statics)
     if steps_per_slot is None:
         steps_per_slot = bundle.max_steps
     check_positive_int("steps_per_slot", steps_per_slot)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -179,7 +179,9 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         slots_per_chunk: int = 1000, resume: bool = True, progress: bool = True,
         max_chunks: int | None = None, checkpoint_every: int = 1, compact: bool = True,
         min_batch: int = 16, batch_multiple: int = 1, devices=None,
-        checkpoint: bool = True) -> RunResult:
+        checkpoint: bool = True, max_seconds: float | None = None,
+        on_chunk: Callable[[ChunkReport], None] | None = None,
+        save_theta: bool = False) -> RunResult:
     """Run an experiment in compiled chunks until every world has completed its episodes.
 
     With ``out_dir``: ``<name>.npz`` (per-world, per-episode arrays) and ``<name>.json``
@@ -207,12 +209,23 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     calls of a resumed run, ``batch_history`` covers every call. Calling it again on a finished run
     runs nothing and says so (``chunks_this_call`` 0, ``run_s`` 0, ``total_run_s`` unchanged).
 
+    ``max_seconds``: stop after the first chunk that ends more than that many seconds of chunk
+    time into this call (the run stays resumable; ``info['complete']`` says whether it is done) —
+    for machines that grant a bounded time per command. ``on_chunk(report)`` is called after
+    every chunk with a :class:`ChunkReport` (episodes per action set, the mean return of the
+    episodes completed in that chunk, simulated seconds per second; the campaign's progress
+    line). ``save_theta``: with ``out_dir``, also write every learner's θ to ``<name>_theta.npz``
+    at the end (the format of :func:`dcob_jax.humanoid.replay.save_theta`, read by the replay
+    command).
+
     Ctrl-C (KeyboardInterrupt) saves the last complete chunk (if not yet written) and raises
     :class:`RunInterrupted`, whose message is the one line telling how to resume.
     """
     check_positive_int("slots_per_chunk", slots_per_chunk)
     check_positive_int("batch_multiple", batch_multiple)
     check_positive_int("min_batch", min_batch)
+    if max_seconds is not None and not (isinstance(max_seconds, (int, float)) and max_seconds > 0):
+        raise ValueError(f"max_seconds: got {max_seconds!r}; expected a positive number of seconds")
     program, w = exp.program, exp.worlds
     mesh = world_mesh(devices)
     n_dev = 1 if mesh is None else mesh.size
@@ -224,7 +237,8 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     if out_dir is not None:
         os.makedirs(out_dir, exist_ok=True)
         base = os.path.join(out_dir, name)
-        paths = dict(npz=base + ".npz", json=base + ".json", ckpt=base + ".ckpt.npz")
+        paths = dict(npz=base + ".npz", json=base + ".json", ckpt=base + ".ckpt.npz",
+                     theta=base + "_theta.npz")
 
     t0 = time.perf_counter()
     full = jax.tree.map(lambda a: np.array(a),  # host copy of every learner's state
@@ -274,6 +288,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     chunks_written = chunks_done
     synced = True  # ``state`` holds the output of ``chunks_done`` chunks
     bar.update(int(full.learner.n_eps.sum()), chunks_done)
+    reporter = None if on_chunk is None else _ChunkReporter(w, program, full)
 
     def save(info_now):
         nonlocal chunks_written
@@ -316,6 +331,12 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
                        + (f" diverged {n_div}" if n_div else ""))
             if paths and (chunks_done % checkpoint_every == 0):
                 save(dict(info, compile_s=compile_s))
+            if reporter is not None:
+                if not paths or chunks_done % checkpoint_every:
+                    _scatter(full, jax.device_get(state), positions, ~is_pad)
+                on_chunk(reporter.report(full, chunks_done, run_s))
+            if max_seconds is not None and run_s > max_seconds:
+                break
     except KeyboardInterrupt:
         bar.close()
         if paths and synced and chunks_written < chunks_done:
@@ -338,7 +359,73 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     if paths:
         _write(paths, full, positions, is_pad, w, info, chunks_done, run_s, prior_run_s, fp,
                checkpoint, history)
+        if save_theta:
+            _write_theta(paths["theta"], full, exp)
     return result_from_state(full, w, info)
+
+
+class ChunkReport(NamedTuple):
+    """What :func:`run` reports after each chunk (host-side, for a progress line)."""
+
+    chunk: int
+    episodes: dict  # action set → episodes completed (all its learners together)
+    budget: dict  # action set → episodes planned
+    last_mean: dict  # action set → mean return of the episodes completed in this chunk (NaN: none)
+    diverged: dict  # action set → learners that diverged
+    sim_s_per_s: float  # simulated seconds of the episodes completed in this call, per chunk second
+    run_s: float  # this call's chunk time so far
+    eta_s: float  # remaining episodes at this call's episode rate (NaN before any)
+
+    def line(self) -> str:
+        sets = "  ".join(
+            f"{n} {self.episodes[n]}/{self.budget[n]}"
+            + ("" if not np.isfinite(self.last_mean[n]) else f" ({self.last_mean[n]:+.2f})")
+            + (f" {self.diverged[n]} diverged" if self.diverged[n] else "")
+            for n in self.episodes)
+        eta = "--" if not np.isfinite(self.eta_s) else f"{self.eta_s / 60:.1f} min"
+        return (f"chunk {self.chunk}: {sets} | sim {self.sim_s_per_s:.1f} s/s | "
+                f"{self.run_s / 60:.1f} min | eta {eta}")
+
+
+class _ChunkReporter:
+    def __init__(self, worlds: Worlds, program: LearnerProgram, full):
+        self.w, self.dt = worlds, float(program.task.dt)
+        self.episodes = program.episodes
+        self.n0 = full.learner.n_eps.copy()
+        self.prev = full.learner.n_eps.copy()
+
+    def report(self, full, chunk: int, run_s: float) -> ChunkReport:
+        n = full.learner.n_eps
+        idx = np.arange(full.log.returns.shape[1])[None, :]
+        new = (idx >= self.prev[:, None]) & (idx < n[:, None])
+        this_call = (idx >= self.n0[:, None]) & (idx < n[:, None])
+        sim_s = float(np.sum(np.where(this_call, full.log.ep_len, 0))) * self.dt
+        eps, budget, last, div = {}, {}, {}, {}
+        for s, name in enumerate(self.w.set_names):
+            sel = self.w.set_index == s
+            eps[name] = int(n[sel].sum())
+            budget[name] = int(sel.sum()) * self.episodes
+            r = full.log.returns[sel][new[sel]]
+            last[name] = float(np.mean(r)) if r.size else float("nan")
+            div[name] = int(full.learner.diverged[sel].sum())
+        done_call = int((n - self.n0).sum())
+        left = int(sum(budget.values()) - sum(eps.values()))
+        eta = run_s / done_call * left if done_call > 0 else float("nan")
+        self.prev = n.copy()
+        return ChunkReport(chunk, eps, budget, last, div, sim_s / max(run_s, 1e-9), run_s, eta)
+
+
+def _write_theta(path: str, full, exp: Experiment) -> None:
+    """Every learner's θ with its labels (the replay command's input)."""
+    from dcob_jax.humanoid.replay import save_theta
+
+    meta, w = exp.metadata, exp.worlds
+    cfg = meta.get("config", {})
+    save_theta(path, np.asarray(full.learner.theta, np.float32), set_names=list(w.set_names),
+               set_index=w.set_index, seed=w.seed, num_actions=np.asarray(exp.bundle.num_actions),
+               task=str(cfg.get("task", meta.get("task", "?"))),
+               preset=str(cfg.get("preset", "?")), bf_sha256=str(meta.get("bf", {}).get("sha256", "")),
+               hyper_index=w.hyper_index, n_eps=full.learner.n_eps, config=cfg)
 
 
 def _write(paths, full, positions, is_pad, worlds, info, chunks, run_s, prior_run_s, fp,
