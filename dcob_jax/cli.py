@@ -244,6 +244,8 @@ def _nav_parser() -> argparse.ArgumentParser:
                    help="override one setting of the preset, e.g. gamma=0.95 (repeatable)")
     p.add_argument("--out", default="runs/nav", metavar="DIR", help="output folder")
     p.add_argument("--name", type=_file_stem, default="nav", help="file name stem in the output folder")
+    p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
+                   help="episodes each learner runs at once (1: the paper's algorithm)")
     p.add_argument("--slots-per-chunk", type=_int_at_least(1), default=2000, metavar="N",
                    help="decision slots per compiled chunk; results are saved after each")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
@@ -272,7 +274,8 @@ def _nav(args) -> int:
     try:
         cfg = nav_config(args.preset, **overrides)
         kw = {} if args.action_sets is None else dict(action_sets=args.action_sets.split(","))
-        exp = nav_experiment(cfg, seeds=args.seeds, episodes=args.episodes, bf=args.bf, **kw)
+        exp = nav_experiment(cfg, seeds=args.seeds, episodes=args.episodes, bf=args.bf,
+                             episodes_in_flight=args.episodes_in_flight, **kw)
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     check_out_dir(args.out)
