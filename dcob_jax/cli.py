@@ -378,7 +378,7 @@ def _humanoid(args) -> int:
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     t0 = time.perf_counter()
-    print(f"[{args.task}] {exp.worlds.size} learners x {exp.program.episodes} episodes, "
+    print(f"[{args.task}] {len(names) * args.seeds} learners, "
           f"backend {args.backend}" + (f" ({threads} threads)" if args.backend == "native" else "")
           + f", E = {args.episodes_in_flight}, physics {cfg.physics_dt * 1e3:g} ms, "
           f"contacts {cfg.self_collision}, Newton {cfg.solver_iterations}/{cfg.ls_iterations}",
