@@ -193,7 +193,11 @@ def test_navigation_fig4_dcob_learns_faster_than_every_radial_set():
     report = figures.paper_report(load_result(str(FIG4)), "navigation", n_boot=200)
     assert verdicts(report) == {"navigation-1": "holds"}
     assert report["provenance"]["wall_time"]["run_s"] > 0 and report["provenance"]["config"]
-    assert report["episodes_to_90"]["DCOB"]["episode"] < report["episodes_to_90"]["R6"]["episode"]
+    dcob = report["episodes_to_90"]["DCOB"]["episode"]
+    assert dcob is not None
+    for name in ("R3", "R4", "R6", "R8", "R16", "R32", "R64"):  # later, or never (None)
+        other = report["episodes_to_90"][name]["episode"]
+        assert other is None or dcob < other, name
 
 
 def test_the_3_episode_crawl_cannot_judge_anything_yet():
