@@ -406,7 +406,7 @@ def _humanoid(args) -> int:
           f"wall {wall:.1f} s on {res.info['environment']['device_kind']}")
     print(f"results: {os.path.join(out, args.task + '.npz')}\nplot: {png}\n"
           f"figure: {os.path.join(out, args.task + '_figure.png')} (and .md: claims)\n"
-          f"learners: {os.path.join(out, args.task + '_theta.npz')} (python -m dcob_jax.humanoid.replay)")
+          f"learners: {os.path.join(out, args.task + '_theta.npz')} (dcob-replay)")
     return 0
 
 

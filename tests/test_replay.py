@@ -21,9 +21,10 @@ from dcob_jax import action_sets as asets  # noqa: E402
 from dcob_jax.dcob import nearest_bf_distances  # noqa: E402
 from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
-from dcob_jax.humanoid import render, replay as rp  # noqa: E402
+from dcob_jax.humanoid import render, replay as rp, replay_cli  # noqa: E402
 from dcob_jax.bf import load_ngnet  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
+from dcob_jax.results import learners  # noqa: E402
 
 BF = default_humanoid_bf("paper")
 
@@ -59,9 +60,9 @@ def _saved_kwargs(w=4, a_max=7, k=3):
 
 def test_save_load_round_trip(tmp_path, cfg):
     kw = _saved_kwargs()
-    path = rp.save_theta(tmp_path / "run_theta.npz", kw.pop("theta"), n_eps=[10, 11, 12, 13],
-                         config=cfg, **kw)
-    s = rp.load_theta(path)
+    path = learners.save_theta(tmp_path / "run_theta.npz", kw.pop("theta"),
+                               n_eps=[10, 11, 12, 13], config=cfg, **kw)
+    s = learners.load_theta(path)
     np.testing.assert_array_equal(s.theta, _saved_kwargs()["theta"])
     assert s.theta.dtype == np.float32
     assert s.set_names == ("DCOB", "GRID3")
@@ -71,12 +72,12 @@ def test_save_load_round_trip(tmp_path, cfg):
     np.testing.assert_array_equal(s.hyper_index, 0)
     np.testing.assert_array_equal(s.n_eps, [10, 11, 12, 13])
     assert (s.task, s.preset, s.bf_sha256) == ("crawl", "paper", "ab" * 32)
-    assert rp.config_from_dict(s.config) == cfg
+    assert learners.config_from_dict(s.config) == cfg
     assert s.learner_theta(1).shape == (6, 3) and s.learner_theta(2).shape == (7, 3)
     assert s.label(3) == "GRID3_seed5"
     # the optional fields default where absent
     kw = _saved_kwargs()
-    s2 = rp.load_theta(rp.save_theta(tmp_path / "b_theta.npz", kw.pop("theta"), **kw))
+    s2 = learners.load_theta(learners.save_theta(tmp_path / "b_theta.npz", kw.pop("theta"), **kw))
     assert s2.config is None and np.all(s2.n_eps == -1) and np.all(s2.hyper_index == 0)
     assert not any(p.name.endswith(".tmp.npz") for p in tmp_path.iterdir())
 
@@ -95,7 +96,7 @@ def test_save_rejects_bad_fields(tmp_path, field, value, match):
     kw[field] = value
     path = tmp_path / "bad_theta.npz"
     with pytest.raises(ValueError, match=match) as err:
-        rp.save_theta(path, kw.pop("theta"), **kw)
+        learners.save_theta(path, kw.pop("theta"), **kw)
     assert str(path) in str(err.value)
     assert not path.exists()
 
@@ -103,37 +104,37 @@ def test_save_rejects_bad_fields(tmp_path, field, value, match):
 def test_load_errors_name_the_file(tmp_path):
     missing = tmp_path / "none_theta.npz"
     with pytest.raises(ValueError, match=f"{missing}: no such file"):
-        rp.load_theta(missing)
+        learners.load_theta(missing)
     junk = tmp_path / "junk_theta.npz"
     junk.write_bytes(b"not a zip")
     with pytest.raises(ValueError, match=f"{junk}: not a readable .npz"):
-        rp.load_theta(junk)
+        learners.load_theta(junk)
     partial = tmp_path / "partial_theta.npz"
     np.savez(partial, theta=np.zeros((1, 2, 3)))
     with pytest.raises(ValueError, match=f"{partial}: not a saved-learner file: missing set_names"):
-        rp.load_theta(partial)
+        learners.load_theta(partial)
     kw = _saved_kwargs()
     other = tmp_path / "other_theta.npz"
     np.savez(other, format=np.array("something/9"), **kw)
     with pytest.raises(ValueError, match="format 'something/9'"):
-        rp.load_theta(other)
+        learners.load_theta(other)
     bad = tmp_path / "bad_theta.npz"
     np.savez(bad, **{**kw, "set_index": np.array([0, 0, 3, 1])})
     with pytest.raises(ValueError, match=f"{bad}: set_index must lie"):
-        rp.load_theta(bad)
+        learners.load_theta(bad)
 
 
 def test_select_learner(tmp_path):
     kw = _saved_kwargs()
-    s = rp.load_theta(rp.save_theta(tmp_path / "r_theta.npz", kw.pop("theta"), **kw))
-    assert rp.select_learner(s, learner=2) == 2
-    assert rp.select_learner(s, action_set="grid3", seed=5) == 3
+    s = learners.load_theta(learners.save_theta(tmp_path / "r_theta.npz", kw.pop("theta"), **kw))
+    assert learners.select_learner(s, learner=2) == 2
+    assert learners.select_learner(s, action_set="grid3", seed=5) == 3
     for args, flag in [(dict(learner=4), "--learner"), (dict(), "--learner"),
                        (dict(learner=0, seed=1), "--learner"),
                        (dict(action_set="GRID5", seed=0), "--action-set"),
                        (dict(action_set="DCOB", seed=7), "--seed")]:
         with pytest.raises(ValueError, match=f"^{flag}"):
-            rp.select_learner(s, **args)
+            learners.select_learner(s, **args)
 
 
 # --------------------------------------------------------------------------------------------
@@ -318,9 +319,10 @@ def saved_file(tmp_path_factory, cfg, basis):
     th[1, 3 * 57 + 1] = 1.0
     th[2, 41] = 1.0
     path = tmp_path_factory.mktemp("theta") / "crawl_theta.npz"
-    return rp.save_theta(path, th, set_names=["DCOB", "GRID3"], set_index=[0, 0, 1],
-                         seed=[3, 4, 3], num_actions=[606, 243], task="crawl", preset="paper",
-                         bf_sha256=rp.file_sha256(BF), n_eps=[2000] * 3, config=cfg)
+    return learners.save_theta(path, th, set_names=["DCOB", "GRID3"], set_index=[0, 0, 1],
+                               seed=[3, 4, 3], num_actions=[606, 243], task="crawl",
+                               preset="paper", bf_sha256=learners.file_sha256(BF),
+                               n_eps=[2000] * 3, config=cfg)
 
 
 @pytest.mark.parametrize("args, flag", [
@@ -343,7 +345,7 @@ def test_cli_errors_name_the_flag(saved_file, tmp_path, args, flag, capsys):
     if args and args[0] != "--theta":
         args = ["--theta", str(saved_file)] + args
     with pytest.raises(SystemExit) as err:
-        rp.main(args + ["--out", str(tmp_path / "out")])
+        replay_cli.main(args + ["--out", str(tmp_path / "out")])
     msg = str(err.value)
     assert msg.startswith(f"error: {flag}") and "\n" not in msg
     assert not (tmp_path / "out").exists()  # nothing ran
@@ -351,8 +353,8 @@ def test_cli_errors_name_the_flag(saved_file, tmp_path, args, flag, capsys):
 
 def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     out = tmp_path / "fig"
-    rp.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3", "--out",
-             str(out), "--seconds", "0.25", "--no-render"])
+    replay_cli.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3", "--out",
+                     str(out), "--seconds", "0.25", "--no-render"])
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rec["label"] == "DCOB_seed3" and rec["ticks"] == 50 and rec["policy"] == "greedy"
     traj = out / "DCOB_seed3_trajectory.npz"
@@ -363,8 +365,8 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
         rp.load_trajectory(saved_file)
     try:
         # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
-        rp.main(["--trajectory", str(traj), "--out", str(out), "--fps", "50", "--width", "64",
-                 "--height", "48", "--snapshots", "4"])
+        replay_cli.main(["--trajectory", str(traj), "--out", str(out), "--fps", "50",
+                         "--width", "64", "--height", "48", "--snapshots", "4"])
     except SystemExit as err:
         if "rendering:" in str(err):
             pytest.skip(str(err))
@@ -377,8 +379,8 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
 
 def test_cli_best_of_a_set(saved_file, tmp_path, capsys):
     """--best replays every learner of the set (one compile) and keeps the highest return."""
-    rp.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
-             "--seconds", "0.2", "--no-render"])
+    replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
+                     "--seconds", "0.2", "--no-render"])
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     cands = rec["candidates"]
     assert [c["seed"] for c in cands] == [3, 4]

@@ -215,7 +215,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     every chunk with a :class:`ChunkReport` (episodes per action set, the mean return of the
     episodes completed in that chunk, simulated seconds per second; the campaign's progress
     line). ``save_theta``: with ``out_dir``, also write every learner's θ to ``<name>_theta.npz``
-    at the end (the format of :func:`dcob_jax.humanoid.replay.save_theta`, read by the replay
+    at the end (the format of :func:`dcob_jax.results.learners.save_theta`, read by the replay
     command).
 
     Ctrl-C (KeyboardInterrupt) saves the last complete chunk (if not yet written) and raises
@@ -417,7 +417,7 @@ class _ChunkReporter:
 
 def _write_theta(path: str, full, exp: Experiment) -> None:
     """Every learner's θ with its labels (the replay command's input)."""
-    from dcob_jax.humanoid.replay import save_theta
+    from dcob_jax.results.learners import save_theta
 
     meta, w = exp.metadata, exp.worlds
     cfg = meta.get("config", {})

@@ -1,0 +1,283 @@
+"""``dcob-replay``: a saved θ as a snapshot strip, a GIF and the trajectory (Figs. 7 and 9)::
+
+      dcob-replay --theta runs/crawl/crawl_theta.npz --best DCOB \\
+          --out docs/fig7                     # the best DCOB learner by greedy return
+      dcob-replay --theta runs/crawl/crawl_theta.npz \\
+          --action-set GRID3 --seed 0 --out docs/fig7 --no-render   # trajectory only (GPU)
+      dcob-replay --trajectory docs/fig7/GRID3_seed0_trajectory.npz \\
+          --out docs/fig7                     # render it where OpenGL works (EGL, OSMesa)
+
+(or ``python -m dcob_jax.humanoid.replay_cli``). The replay is :mod:`dcob_jax.humanoid.replay`,
+the file :mod:`dcob_jax.results.learners`, the pictures :mod:`dcob_jax.humanoid.render`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import time
+from typing import Sequence
+
+import jax
+import numpy as np
+
+from dcob_jax.humanoid.config import HUMANOID_TASKS
+from dcob_jax.humanoid.replay import _basis, load_trajectory, make_replay, run_replay
+from dcob_jax.learner import q_lambda
+from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="dcob-replay",
+        description="Replay a saved learner's θ on the humanoid (greedy by default) and write "
+                    "<out>/<name>_strip.png, <out>/<name>.gif and <out>/<name>_trajectory.npz; "
+                    "one JSON line on stdout says what was run.")
+    src = p.add_argument_group("what to replay")
+    src.add_argument("--theta", help="a saved-learner file <stem>_theta.npz")
+    src.add_argument("--learner", type=int, help="the learner's position in the file")
+    src.add_argument("--action-set", help="select the learner by action set (with --seed)")
+    src.add_argument("--seed", type=int, help="select the learner by seed (with --action-set)")
+    src.add_argument("--hyper-index", type=int, help="where the run had several settings")
+    src.add_argument("--best", metavar="ACTION_SET",
+                     help="replay every learner of this action set and keep the one with the "
+                          "highest return (no --learner/--action-set/--seed)")
+    src.add_argument("--bf", help="the run's basis file (.dat); default: the shipped set of the "
+                                  "run's preset; its SHA-256 must match the file's bf_sha256")
+    src.add_argument("--trajectory", help="render a saved <name>_trajectory.npz instead of "
+                                          "replaying (no --theta)")
+    run = p.add_argument_group("the replay")
+    run.add_argument("--seconds", type=float, help="stop after this much simulated time "
+                                                   "(default: at the episode's end)")
+    run.add_argument("--backend", default="native", help="native (default) | mjx")
+    run.add_argument("--policy", default="greedy", help="greedy (default) | boltzmann")
+    run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the run's "
+                                               "schedule at the learner's final episode count)")
+    run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
+    out = p.add_argument_group("output")
+    out.add_argument("--out", required=True, help="output directory (created)")
+    out.add_argument("--name", help="file stem (default: <ACTIONSET>_seed<S>)")
+    out.add_argument("--fps", type=float, default=20.0, help="GIF frames per second of "
+                                                             "simulated time (default 20)")
+    out.add_argument("--width", type=int, default=320)
+    out.add_argument("--height", type=int, default=240)
+    out.add_argument("--snapshots", type=int, default=8, help="pictures in the strip")
+    out.add_argument("--rows", type=int, default=1, help="rows of the strip")
+    out.add_argument("--no-render", action="store_true",
+                     help="write the trajectory only (render elsewhere with --trajectory)")
+    return p
+
+
+def _fail(msg: str):
+    raise SystemExit(f"error: {msg}")
+
+
+def _validate(a) -> None:
+    """Every flag checked before any model is built (one-line errors naming the flag)."""
+    if (a.theta is None) == (a.trajectory is None):
+        _fail("--theta: give --theta FILE (replay) or --trajectory FILE (render only)")
+    for flag in ("theta", "trajectory", "bf"):
+        v = getattr(a, flag)
+        if v is not None and not os.path.isfile(v):
+            _fail(f"--{flag}: {v!r} is not a file")
+    if a.best is not None:
+        extra = [f for f in ("learner", "action_set", "seed") if getattr(a, f) is not None]
+        if extra:
+            _fail(f"--best: not with --{extra[0].replace('_', '-')}")
+        if a.policy == "boltzmann" and a.tau is None:
+            _fail("--best: with --policy boltzmann give --tau (one temperature for all)")
+    if a.trajectory is not None:
+        extra = [f for f in ("learner", "action_set", "seed", "hyper_index", "bf", "seconds",
+                             "tau", "best") if getattr(a, f) is not None]
+        if extra:
+            _fail(f"--{extra[0].replace('_', '-')}: not used with --trajectory")
+        if a.no_render:
+            _fail("--no-render: nothing to do with --trajectory")
+    if a.backend not in ("native", "mjx"):
+        _fail(f"--backend: {a.backend!r}; allowed are native, mjx")
+    if a.policy not in ("greedy", "boltzmann"):
+        _fail(f"--policy: {a.policy!r}; allowed are greedy, boltzmann")
+    if a.tau is not None and (a.policy != "boltzmann" or not a.tau > 0):
+        _fail(f"--tau: {a.tau}; needs --policy boltzmann and a value > 0")
+    if a.seconds is not None and not a.seconds > 0:
+        _fail(f"--seconds: {a.seconds}; expected > 0")
+    if a.learner is not None and a.learner < 0:
+        _fail(f"--learner: {a.learner}; expected >= 0")
+    if not 0 < a.fps <= 200:
+        _fail(f"--fps: {a.fps}; expected in (0, 200]")
+    for flag, lo, hi in (("width", 16, 1280), ("height", 16, 960), ("snapshots", 1, 64),
+                         ("rows", 1, 16)):
+        v = getattr(a, flag)
+        if not lo <= v <= hi:
+            _fail(f"--{flag}: {v}; expected {lo}…{hi}")
+    if a.name is not None and not re.match(r"^[A-Za-z0-9_.\-]+$", a.name):
+        _fail(f"--name: {a.name!r}; use letters, digits, '_', '-', '.'")
+    if os.path.exists(a.out) and not os.path.isdir(a.out):
+        _fail(f"--out: {a.out!r} exists and is not a directory")
+
+
+def _prepare(a):
+    """Load and cross-check the saved learner, the config and the basis file (no physics)."""
+    try:
+        saved = load_theta(a.theta)
+    except ValueError as err:
+        _fail(f"--theta: {err}")
+    if saved.task not in HUMANOID_TASKS:
+        _fail(f"--theta: {a.theta}: task {saved.task!r} is not a humanoid task "
+              f"{HUMANOID_TASKS}")
+    if a.best is not None:
+        name = a.best.strip().upper()
+        if name not in saved.set_names:
+            _fail(f"--best: {a.best!r} is not in {a.theta}; it holds {', '.join(saved.set_names)}")
+        hit = np.asarray(saved.set_names)[saved.set_index] == name
+        if a.hyper_index is not None:
+            hit &= saved.hyper_index == a.hyper_index
+        cands = [int(w) for w in np.nonzero(hit)[0]]
+        if not cands:
+            _fail(f"--hyper-index: no {name} learner with setting {a.hyper_index}")
+    else:
+        try:
+            cands = [select_learner(saved, learner=a.learner, action_set=a.action_set,
+                                    seed=a.seed, hyper_index=a.hyper_index)]
+        except ValueError as err:
+            _fail(str(err))
+    w = cands[0]
+    from dcob_jax.presets import humanoid_config
+
+    try:
+        cfg = (config_from_dict(saved.config) if saved.config is not None
+               else humanoid_config(saved.task, saved.preset))
+    except (ValueError, TypeError, KeyError) as err:
+        _fail(f"--theta: {a.theta}: its config does not build: {err}")
+    if cfg.task != saved.task:
+        _fail(f"--theta: {a.theta}: config task {cfg.task!r} differs from task {saved.task!r}")
+    bf = a.bf
+    if bf is None:
+        from dcob_jax.experiments import default_humanoid_bf
+
+        try:
+            bf = default_humanoid_bf(cfg.preset)
+        except ValueError as err:
+            _fail(f"--bf: {err}")
+    sha = file_sha256(bf)
+    if saved.bf_sha256 and sha != saved.bf_sha256:
+        _fail(f"--bf: {bf} has SHA-256 {sha[:12]}…; the run used {saved.bf_sha256[:12]}… "
+              f"(pass the run's basis file)")
+    try:
+        basis = _basis(bf)
+    except (ValueError, OSError) as err:
+        _fail(f"--bf: {err}")
+    theta = saved.learner_theta(w)
+    if theta.shape[1] != basis.num_units:
+        _fail(f"--bf: {bf} has {basis.num_units} units; the learner's θ has {theta.shape[1]}")
+    tau = a.tau
+    if a.policy == "boltzmann" and tau is None:
+        if saved.n_eps[w] < 0 or int(saved.hyper_index[w]) != 0 or saved.config is None:
+            _fail("--tau: the file does not say the learner's final temperature (no n_eps or "
+                  "config, or a hyperparameter sweep); give --tau")
+        tau = float(q_lambda.temperature(cfg.learner.hyper(), float(saved.n_eps[w])))
+    return saved, cands, cfg, bf, sha, basis, tau
+
+
+def _jax_setup() -> None:
+    """As the other command-line tools: the learner's CPU numerics (the AVX cap, so a replay
+    rounds like the run; ``DCOB_JAX_CPU_FMA=1`` keeps FMA) and the compilation cache
+    (``DCOB_JAX_CACHE``; off with ``0``), before the first JAX computation."""
+    if not os.environ.get("DCOB_JAX_CPU_FMA"):
+        from dcob_jax.numerics import cpu_batch_invariance
+
+        cpu_batch_invariance()
+    path = os.environ.get("DCOB_JAX_CACHE",
+                          os.path.join(os.path.expanduser("~"), ".cache", "dcob_jax", "xla"))
+    if path.lower() not in ("", "0", "off", "none"):
+        jax.config.update("jax_compilation_cache_dir", path)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``dcob-replay``: see ``--help``."""
+    a = _parser().parse_args(argv)
+    _validate(a)
+    _jax_setup()
+    t0 = time.perf_counter()
+    report = dict(command="replay")
+    if a.trajectory is not None:
+        try:
+            traj, meta = load_trajectory(a.trajectory)
+        except ValueError as err:
+            _fail(f"--trajectory: {err}")
+        qpos, times = traj.qpos, traj.time
+        task = meta.get("task", "crawl")
+        name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
+            "_trajectory")
+        report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
+    else:
+        saved, cands, cfg, bf, sha, basis, tau = _prepare(a)
+        task = cfg.task
+        os.makedirs(a.out, exist_ok=True)
+        r = make_replay(cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
+                        backend=a.backend, greedy=a.policy == "greedy", tau=tau)
+        runs = [(w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
+                                seconds=a.seconds)) for w in cands]
+        # the highest return (the first of equals)
+        w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
+        if a.best is not None:
+            report["candidates"] = [
+                dict(learner=v, seed=int(saved.seed[v]), episode_return=i_["episode_return"],
+                     end=i_["end"], simulated_s=i_["simulated_s"]) for v, _, i_ in runs]
+        name = a.name or (f"{saved.label(w)}_best" if a.best is not None else saved.label(w))
+        meta = dict(theta=os.path.abspath(a.theta), learner=w, label=saved.label(w),
+                    set_name=info["action_set"], learner_seed=int(saved.seed[w]),
+                    hyper_index=int(saved.hyper_index[w]), n_eps=int(saved.n_eps[w]),
+                    task=cfg.task, preset=cfg.preset, bf=os.path.abspath(bf), bf_sha256=sha,
+                    backend=a.backend, policy=a.policy, tau=tau, policy_seed=a.policy_seed,
+                    seconds=a.seconds, ticks=info["ticks"], simulated_s=info["simulated_s"],
+                    actions=info["actions"], end=info["end"],
+                    episode_return=info["episode_return"], replay_wall_s=info["wall_s"])
+        path = os.path.join(a.out, f"{name}_trajectory.npz")
+        traj.save(path, **meta)
+        qpos, times = traj.qpos, traj.time
+        report.update(meta, trajectory=path)
+    if not a.no_render:
+        from dcob_jax.humanoid import model as hm, render
+
+        os.makedirs(a.out, exist_ok=True)
+        tick_s = float(times[1] - times[0]) if len(times) > 1 else 0.005
+        every = max(1, int(round(1.0 / (a.fps * tick_s))))
+        pick = np.arange(0, len(times), every)
+        if pick[-1] != len(times) - 1:
+            pick = np.append(pick, len(times) - 1)
+        t1 = time.perf_counter()
+        m = render.render_model()
+        try:
+            frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
+                                          camera=render.default_camera(task))
+        except render.RenderUnavailable as err:
+            _fail(f"rendering: {err} (the trajectory is written; set MUJOCO_GL=egl or osmesa "
+                  f"and render it with --trajectory)")
+        strip = os.path.join(a.out, f"{name}_strip.png")
+        gif = os.path.join(a.out, f"{name}.gif")
+        title = (f"{meta['set_name']} {task}, seed {meta['learner_seed']}, "
+                 f"{meta['policy']} ({meta['end']} at {meta['simulated_s']:.2f} s, "
+                 f"return {meta['episode_return']:.2f})" if "set_name" in meta else name)
+        # the camera follows the robot: say how far it got (crawl) or how high it is (jump)
+        r0 = int(m.jnt_qposadr[m.joint(hm.ROOT_JOINT).id])
+        notes = ([f"torso z = {z:.3f} m" for z in qpos[pick, r0 + 2]] if task == "jump"
+                 else [f"torso x = {x:+.3f} m" for x in qpos[pick, r0]])
+        shown = render.snapshot_strip(frames, times[pick], strip, count=a.snapshots,
+                                      rows=a.rows, title=title, notes=notes)
+        render.write_gif(frames, gif, fps=1.0 / (every * tick_s))
+        report.update(strip=strip, gif=gif, frames=int(len(pick)),
+                      snapshot_times=[round(float(t), 3) for t in times[pick][shown]],
+                      gif_fps=round(1.0 / (every * tick_s), 3),
+                      render_wall_s=round(time.perf_counter() - t1, 3))
+    report["wall_s"] = round(time.perf_counter() - t0, 3)
+    print(json.dumps(report, sort_keys=True))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
