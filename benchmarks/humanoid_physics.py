@@ -34,7 +34,7 @@ import numpy as np
 
 from benchmarks.common import emit
 
-from dcob_jax.humanoid import env as henv
+from dcob_jax.humanoid import env as henv, rewards
 from dcob_jax.humanoid import model as hm
 from dcob_jax.humanoid import native
 from dcob_jax.presets import humanoid_config
@@ -178,7 +178,7 @@ def random_episode_program(task, ticks: int, kind: str):
             s, o = task.step(s, base, jnp.int32(0))
             live = ~done
             ret = ret + jnp.where(live, o.reward, 0.0)
-            touch = henv.touching(s.filt)
+            touch = rewards.touching(s.filt)
             fell = fell | (live & (touch[hm.TORSO] | touch[hm.HEAD]))
             ended = live & (o.terminal | o.truncated | o.diverged)
             end_k = jnp.where(ended, k + 1, end_k)

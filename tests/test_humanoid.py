@@ -25,7 +25,7 @@ mujoco = pytest.importorskip("mujoco")
 mjx = pytest.importorskip("mujoco.mjx")
 
 from dcob_jax.presets import humanoid_config  # noqa: E402
-from dcob_jax.humanoid import env, model as hm  # noqa: E402
+from dcob_jax.humanoid import env, model as hm, rewards  # noqa: E402
 
 PI = math.pi
 
@@ -136,7 +136,7 @@ def jump_rollout(jump_paper):
 
         def body(s, _):
             s, out = task.step(s, jnp.zeros(5), jnp.int32(env.MODE_HOLD_ZERO))
-            return s, (out, task.observe(s), env.touching(s.filt), s.is_jumped, s.fall_paid)
+            return s, (out, task.observe(s), rewards.touching(s.filt), s.is_jumped, s.fall_paid)
 
         return jax.lax.scan(body, s, None, length=ROLLOUT_TICKS)
 
@@ -351,10 +351,10 @@ def test_state_at_reset(jump_paper):
     np.testing.assert_allclose(s.c1z0, 0.30837, atol=1e-6)
     assert (task.state_dim, task.command_dim, task.dt) == (21, 5, 0.005)
     assert task.c_p == (5, 6, 7, 8, 9) and task.c_d == (16, 17, 18, 19, 20)
-    assert task.max_episode_steps == 1000 and env.time_limit_physics_steps(
+    assert task.max_episode_steps == 1000 and rewards.time_limit_physics_steps(
         humanoid_config("jump", "paper")) == 25_000
-    assert env.time_limit_physics_steps(humanoid_config("crawl", "paper")) == 100_000
-    assert env.time_limit_physics_steps(humanoid_config("jump", "skyai")) == 100_000
+    assert rewards.time_limit_physics_steps(humanoid_config("crawl", "paper")) == 100_000
+    assert rewards.time_limit_physics_steps(humanoid_config("jump", "skyai")) == 100_000
 
 
 def test_state_vector_and_head_against_mujoco(phys_paper):
@@ -394,11 +394,11 @@ DT = 0.0002
 
 @pytest.fixture(scope="module")
 def filter_run():
-    a = env.contact_filter_coefficient(DT)
+    a = rewards.contact_filter_coefficient(DT)
 
     def run(c, v0):
         def body(v, c_t):
-            v = env.contact_filter_update(v, c_t, a)
+            v = rewards.contact_filter_update(v, c_t, a)
             return v, v[1]
 
         return jax.lax.scan(body, v0, c)[1]
@@ -408,12 +408,12 @@ def filter_run():
 
 
 def test_filter_constants():
-    np.testing.assert_allclose(env.contact_filter_coefficient(DT), 0.012487743, atol=1e-9)
-    assert env.contact_filter_init_steps(DT) == 1000
-    v1, v2 = env.contact_filter_unit_init(DT)
+    np.testing.assert_allclose(rewards.contact_filter_coefficient(DT), 0.012487743, atol=1e-9)
+    assert rewards.contact_filter_init_steps(DT) == 1000
+    v1, v2 = rewards.contact_filter_unit_init(DT)
     np.testing.assert_allclose(v2, 1.000463, atol=1e-6)
     np.testing.assert_allclose(v1, -1.635e-4, atol=1e-7)
-    assert bool(env.touching(np.array([v1, v2]))) and not bool(env.touching(np.zeros(2)))
+    assert bool(rewards.touching(np.array([v1, v2]))) and not bool(rewards.touching(np.zeros(2)))
 
 
 def test_filter_step_response(filter_run):
@@ -429,7 +429,7 @@ def test_filter_step_response(filter_run):
 
 def test_filter_release(filter_run):
     with jax.enable_x64(True):
-        v2 = filter_run(np.zeros(600), env.contact_filter_unit_init(DT))
+        v2 = filter_run(np.zeros(600), rewards.contact_filter_unit_init(DT))
     first = np.argmax(v2 <= 0.1)
     assert first + 1 == 193
     np.testing.assert_allclose(v2[first], 0.098776, atol=1e-6)
@@ -535,7 +535,7 @@ def test_crawl_tick(crawl_paper, crawl_tick):
     assert np.isfinite(out.reward) and abs(float(out.reward)) < 1e-3
     assert not (out.terminal or out.truncated or out.diverged)
     assert int(s1.k) == 25
-    np.testing.assert_array_equal(np.asarray(env.touching(s1.filt)), [False, False, True, True])
+    np.testing.assert_array_equal(np.asarray(rewards.touching(s1.filt)), [False, False, True, True])
     s2, out2 = crawl_tick(s1, jnp.full(5, 0.1, jnp.float32), jnp.int32(1))
     assert crawl_tick._cache_size() == 1  # reset's state and the step's state look alike
     assert np.isfinite(out2.reward) and int(s2.k) == 50

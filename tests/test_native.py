@@ -16,7 +16,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dcob_jax.humanoid import env, model as hm, native  # noqa: E402
+from dcob_jax.humanoid import env, model as hm, native, rewards  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 
 # --------------------------------------------------------------------------------------------
@@ -178,12 +178,12 @@ def test_bits_roundtrip():
 
 def test_contact_flags():
     d = jnp.array([2.4e-17, 1e-6, 1.0001e-6, -1.85e-5])
-    np.testing.assert_array_equal(jax.jit(env.contact_flags)(d), [1.0, 1.0, 0.0, 1.0])
+    np.testing.assert_array_equal(jax.jit(rewards.contact_flags)(d), [1.0, 1.0, 0.0, 1.0])
 
 
 def test_filter_step_initialisation_and_response():
-    a, unit = env.contact_filter_coefficient(2e-4), env.contact_filter_unit_init(2e-4)
-    f = jax.jit(lambda v, c, first: env.filter_step(v, c, first, a, unit))
+    a, unit = rewards.contact_filter_coefficient(2e-4), rewards.contact_filter_unit_init(2e-4)
+    f = jax.jit(lambda v, c, first: rewards.filter_step(v, c, first, a, unit))
     v = f(jnp.zeros((4, 2)), jnp.array([1.0, 0, 0, 1.0]), True)
     np.testing.assert_allclose(v[:, 1], [1.000463, 0, 0, 1.000463], atol=1e-6)  # §14.4
     v = jnp.zeros((4, 2))
@@ -193,7 +193,7 @@ def test_filter_step_initialisation_and_response():
 
 
 def test_fall_penalty_once_per_action():
-    f = jax.jit(env.fall_penalty)
+    f = jax.jit(rewards.fall_penalty)
     r, paid = f(jnp.array(True), jnp.array(False))
     assert float(r) == 4.0 and bool(paid)
     r, paid = f(jnp.array(True), paid)
@@ -207,20 +207,20 @@ def test_step_cost_forms():
     act5 = jnp.array([1, 3, 8, 9, 10])
     want_paper = 0.1 * np.linalg.norm(np.asarray(u)[[1, 3, 8, 9, 10]]) * 2e-4
     want_skyai = 0.1 * np.linalg.norm(np.asarray(u)) * 2e-4 ** 2
-    np.testing.assert_allclose(env.step_cost(u, act5, 2e-4, "paper"), want_paper, rtol=1e-6)
-    np.testing.assert_allclose(env.step_cost(u, act5, 2e-4, "skyai"), want_skyai, rtol=1e-6)
+    np.testing.assert_allclose(rewards.step_cost(u, act5, 2e-4, "paper"), want_paper, rtol=1e-6)
+    np.testing.assert_allclose(rewards.step_cost(u, act5, 2e-4, "skyai"), want_skyai, rtol=1e-6)
     # saturated paper cost: at most 0.1·2.06·√5 per second (§10.1)
     full = jnp.full(17, 2.06)
-    assert float(env.step_cost(full, act5, 2e-4, "paper")) * 5000 == pytest.approx(
+    assert float(rewards.step_cost(full, act5, 2e-4, "paper")) * 5000 == pytest.approx(
         0.1 * 2.06 * math.sqrt(5), rel=1e-6)
 
 
 def test_crawl_reward():
-    r = jax.jit(env.crawl_reward)(0.3, 0.02, 1e-5, 4.0)
+    r = jax.jit(rewards.crawl_reward)(0.3, 0.02, 1e-5, 4.0)
     assert float(r) == pytest.approx(0.01 * 0.3 - 0.1 * 0.02 ** 2 - 1e-5 - 4.0, rel=1e-6)
     # at a 1-ms physics step each step stands for five of the spec's 0.2-ms steps
-    assert env.crawl_step_weight(0.0002) == 1.0 and env.crawl_step_weight(0.001) == 5.0
-    r5 = env.crawl_reward(0.3, 0.02, 0.0, 0.0, env.crawl_step_weight(0.001))
+    assert rewards.crawl_step_weight(0.0002) == 1.0 and rewards.crawl_step_weight(0.001) == 5.0
+    r5 = rewards.crawl_reward(0.3, 0.02, 0.0, 0.0, rewards.crawl_step_weight(0.001))
     assert float(r5) == pytest.approx(5 * (0.01 * 0.3 - 0.1 * 0.02 ** 2), rel=1e-6)
 
 
@@ -232,7 +232,7 @@ def test_crawl_reward():
     (0.2314, 0.0, False, True),
 ])
 def test_jump_reward(c1z, c1z_dot, feet, jumping):
-    r, r_jp = jax.jit(env.jump_reward, static_argnums=6)(c1z, c1z_dot, 0.30837, feet, 1e-5,
+    r, r_jp = jax.jit(rewards.jump_reward, static_argnums=6)(c1z, c1z_dot, 0.30837, feet, 1e-5,
                                                          0.0, 2e-4)
     want = 100 * c1z * 2e-4 if jumping else 0.0
     assert float(r_jp) == pytest.approx(want, rel=1e-6)
@@ -241,24 +241,24 @@ def test_jump_reward(c1z, c1z_dot, feet, jumping):
 
 def test_stationary_and_ends():
     v = jnp.array([0.5, -1.5] + [0.0] * 9)
-    assert not bool(env.stationary(v, "abs_all")) and bool(env.stationary(v, "signed_max"))
+    assert not bool(rewards.stationary(v, "abs_all")) and bool(rewards.stationary(v, "signed_max"))
     t, f = jnp.array(True), jnp.array(False)
-    assert bool(env.jump_end(t, f, f, f, f))  # fallen
-    assert bool(env.jump_end(f, t, t, t, t))  # landed
-    assert not bool(env.jump_end(f, t, t, f, t))  # never jumped
-    assert not bool(env.jump_end(f, t, f, t, t))  # one foot
-    assert bool(env.crawl_end(-40.0, -40.0)) and not bool(env.crawl_end(-39.99, -40.0))
-    assert bool(env.time_limit_reached(100_000, 100_000))
-    assert not bool(env.time_limit_reached(99_999, 100_000))
+    assert bool(rewards.jump_end(t, f, f, f, f))  # fallen
+    assert bool(rewards.jump_end(f, t, t, t, t))  # landed
+    assert not bool(rewards.jump_end(f, t, t, f, t))  # never jumped
+    assert not bool(rewards.jump_end(f, t, f, t, t))  # one foot
+    assert bool(rewards.crawl_end(-40.0, -40.0)) and not bool(rewards.crawl_end(-39.99, -40.0))
+    assert bool(rewards.time_limit_reached(100_000, 100_000))
+    assert not bool(rewards.time_limit_reached(99_999, 100_000))
 
 
 def test_diverged():
     q, v = jnp.zeros(24), jnp.zeros(23)
-    assert not bool(env.diverged(q, v))
-    assert bool(env.diverged(q, v.at[5].set(1001.0)))
-    assert not bool(env.diverged(q, v.at[5].set(-1000.0)))
-    assert bool(env.diverged(q, v.at[5].set(jnp.nan)))
-    assert bool(env.diverged(q.at[3].set(jnp.inf), v))
+    assert not bool(rewards.diverged(q, v))
+    assert bool(rewards.diverged(q, v.at[5].set(1001.0)))
+    assert not bool(rewards.diverged(q, v.at[5].set(-1000.0)))
+    assert bool(rewards.diverged(q, v.at[5].set(jnp.nan)))
+    assert bool(rewards.diverged(q.at[3].set(jnp.inf), v))
 
 
 # --------------------------------------------------------------------------------------------
@@ -277,7 +277,7 @@ def _rollout(task, s0):
             s = task.begin_action(s)
             s, out = task.step(s, ref, mode)
             return s, (task.observe(s), out.reward, out.terminal, out.diverged,
-                       env.touching(s.filt))
+                       rewards.touching(s.filt))
 
         return jax.lax.scan(body, s0, (jnp.asarray(_REFS), jnp.asarray(_MODES)))[1]
 

@@ -6,6 +6,8 @@
 * :mod:`dcob_jax.humanoid.env` — the crawling and jumping tasks as a
   :class:`dcob_jax.environment.Task` (one task step = one 5-ms control tick of 25 physics steps),
   on MJX (``make_task(cfg)``) or native MuJoCo (``make_task(cfg, backend='native', threads=N)``);
+* :mod:`dcob_jax.humanoid.rewards` — the task's rewards, contact flags and end rules, pure
+  functions of one world and one physics step shared by both engines;
 * :mod:`dcob_jax.humanoid.native` — the C-engine model in the formulation shared with MJX-JAX
   and the batched physics tick (``mujoco.rollout`` on a thread pool).
 
