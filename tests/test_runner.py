@@ -247,11 +247,11 @@ def test_checkpoint_messages_name_the_flag(small_exp, tmp_path):
 
 
 def test_interrupt_saves_what_is_complete_and_resumes(small_exp, tmp_path, monkeypatch):
-    from dcob_jax.runner import loop
+    from dcob_jax.runner import progress
 
     full = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2)
     calls = dict(n=0)
-    real = loop._Progress.update
+    real = progress._Progress.update
 
     def update(self, done, chunk, extra=""):
         real(self, done, chunk, extra)
@@ -259,11 +259,11 @@ def test_interrupt_saves_what_is_complete_and_resumes(small_exp, tmp_path, monke
         if chunk == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(loop._Progress, "update", update)
+    monkeypatch.setattr(progress._Progress, "update", update)
     with pytest.raises(runner.RunInterrupted, match="2 chunks are saved in .*run.ckpt.npz; run the same command again"):
         runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2,
                    out_dir=str(tmp_path), checkpoint_every=5)
-    monkeypatch.setattr(loop._Progress, "update", real)
+    monkeypatch.setattr(progress._Progress, "update", real)
     resumed = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2,
                          out_dir=str(tmp_path))
     assert resumed.info["resumed_from_chunk"] == 2
@@ -273,7 +273,7 @@ def test_interrupt_saves_what_is_complete_and_resumes(small_exp, tmp_path, monke
 def test_progress_eta_is_honest_at_start_and_after_a_resume():
     import io
 
-    from dcob_jax.runner.loop import _Progress
+    from dcob_jax.runner.progress import _Progress
 
     s = io.StringIO()
     bar = _Progress(100, "x", True, stream=s)
