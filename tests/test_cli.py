@@ -11,7 +11,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from dcob_jax import cli
+from dcob_jax import cli, cli_common
 from dcob_jax.cli import humanoid_main, nav_main
 from dcob_jax.results import load_result
 
@@ -282,7 +282,7 @@ def test_help_is_fast_shows_defaults_one_line_per_option(main, defaults):
 
 
 def test_quiet_warp_swallows_only_the_warp_lines(capsys):
-    with cli.quiet_warp():
+    with cli_common.quiet_warp():
         print("Failed to import warp: No module named 'warp'")
         print("Failed to import mujoco_warp: No module named 'warp'")
         print("something else")
@@ -292,7 +292,7 @@ def test_quiet_warp_swallows_only_the_warp_lines(capsys):
 @pytest.mark.mjx
 def test_mjx_import_prints_no_warp_lines():
     p = _python("""
-        from dcob_jax.cli import import_mjx
+        from dcob_jax.cli_common import import_mjx
         import_mjx()
         import mujoco.mjx
         print("done")

@@ -1,0 +1,117 @@
+"""What the command-line tools share: one-line usage errors (:class:`UsageError`, the parser),
+the help layout, the argument types, the output-folder check and the quiet MJX import. Imports
+nothing heavy (``--help`` stays fast)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import shutil
+import sys
+import tempfile
+
+
+class UsageError(ValueError):
+    """Bad input found after parsing; printed as one ``error:`` line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with errors as one line, ``<prog>: error: <message>`` (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """One line per option with its default (defaults of None or False are left unsaid: the help
+    text says what leaving the option out means)."""
+
+    def __init__(self, prog):
+        super().__init__(prog, max_help_position=30, width=max(110, shutil.get_terminal_size().columns))
+
+    def _get_help_string(self, action):
+        if action.default in (None, False):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def _int_at_least(lo: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"got {text!r}; expected an integer >= {lo}") from None
+        if value < lo:
+            raise argparse.ArgumentTypeError(f"got {value}; expected an integer >= {lo}")
+        return value
+
+    return parse
+
+
+def _file_stem(text: str) -> str:
+    seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
+    if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:
+        raise argparse.ArgumentTypeError(
+            f"got {text!r}; expected a file name stem without a folder (put the folder in --out)")
+    return text
+
+
+def _devices(text: str) -> str:
+    if text != "all":
+        raise argparse.ArgumentTypeError(
+            f"got {text!r}; expected 'all' (shard the worlds over every local device); "
+            f"leave it out for one device")
+    return text
+
+
+
+def check_out_dir(path: str, flag: str = "--out") -> None:
+    """``path`` is a folder this process can write in (made if missing), or a UsageError that
+    says why not: a file, under a file, or not writable."""
+    full = os.path.abspath(path)
+    probe = full
+    while not os.path.exists(probe):  # the nearest existing ancestor
+        parent = os.path.dirname(probe)
+        if parent == probe:
+            break
+        probe = parent
+    if not os.path.isdir(probe):
+        if probe == full:
+            raise UsageError(f"{flag}: {path!r} is a file; expected a folder")
+        raise UsageError(f"{flag}: {path!r} cannot be a folder: {probe!r} is a file")
+    try:
+        os.makedirs(full, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=full, prefix=".write-test-"):
+            pass
+    except OSError as e:
+        raise UsageError(f"{flag}: cannot write in {path!r} ({e.strerror or e})") from None
+
+
+@contextlib.contextmanager
+def quiet_warp():
+    """Swallow the "Failed to import warp" / "Failed to import mujoco_warp" lines that
+    ``mujoco.mjx`` prints on stdout at import when the optional Warp backend is absent (this
+    package uses MJX's JAX backend); anything else printed passes through."""
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf):
+            yield
+    finally:
+        for line in buf.getvalue().splitlines(keepends=True):
+            if not line.startswith(("Failed to import warp", "Failed to import mujoco_warp")):
+                sys.stdout.write(line)
+
+
+def import_mjx() -> None:
+    """Import MuJoCo and MJX quietly, or a UsageError naming the extra to install."""
+    try:
+        with quiet_warp():
+            import mujoco  # noqa: F401
+            import mujoco.mjx  # noqa: F401
+    except ImportError as e:
+        raise UsageError(
+            f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "
+            f"mjx extra: pip install 'dcob_jax[mjx]' (in a checkout: pip install -e '.[mjx]')"
+        ) from None
