@@ -328,3 +328,18 @@ def test_max_seconds_stops_resumably_and_on_chunk_reports(small_exp, tmp_path):
     assert np.array_equal(done.returns, whole.returns, equal_nan=True)
     with pytest.raises(ValueError, match="max_seconds"):
         runner.run(small_exp, max_seconds=0, progress=False)
+
+
+def test_fingerprint_ignores_the_thread_count_only(small_exp):
+    """A native run's CPU thread count cannot change a number, so a checkpoint written on 2
+    cores resumes on 16; any other setting still identifies the run."""
+    import dataclasses
+
+    from dcob_jax.runner.checkpoint import fingerprint
+
+    with_threads = lambda n, **kw: dataclasses.replace(  # noqa: E731
+        small_exp, metadata=dict(small_exp.metadata, threads=n,
+                                 task_info=dict(small_exp.metadata["task_info"], threads=n), **kw))
+    assert fingerprint(with_threads(2), 100) == fingerprint(with_threads(16), 100)
+    assert fingerprint(with_threads(2), 100) != fingerprint(with_threads(2, backend="mjx"), 100)
+    assert fingerprint(with_threads(2), 100) != fingerprint(with_threads(2), 101)

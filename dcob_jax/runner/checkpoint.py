@@ -19,13 +19,26 @@ RESTART_HINT = "remove it, or start over: --no-resume (command line), resume=Fal
 
 
 def fingerprint(exp: Experiment, slots_per_chunk: int) -> str:
-    """Identifies a run: a checkpoint resumes only the run that wrote it."""
+    """Identifies a run: a checkpoint resumes only the run that wrote it. Settings that cannot
+    change a number (:data:`NOT_IN_FINGERPRINT`: the native backend's CPU thread count) are left
+    out, so a run started on 2 cores resumes on 16."""
     w = exp.worlds
-    blob = json.dumps(dict(meta=exp.metadata, slots=slots_per_chunk,
+    blob = json.dumps(dict(meta=_semantic(exp.metadata), slots=slots_per_chunk,
                            seed=w.seed.tolist(), set_index=w.set_index.tolist(),
                            hyper_index=w.hyper_index.tolist()),
                       sort_keys=True, default=json_default)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+NOT_IN_FINGERPRINT = ("threads",)
+
+
+def _semantic(meta):
+    if isinstance(meta, dict):
+        return {k: _semantic(v) for k, v in meta.items() if k not in NOT_IN_FINGERPRINT}
+    if isinstance(meta, (list, tuple)):
+        return [_semantic(v) for v in meta]
+    return meta
 
 
 def state_arrays(state) -> dict:
