@@ -123,7 +123,9 @@ def inflight(args):
     from dcob_jax import runner
     from dcob_jax.experiments import humanoid_experiment
 
-    cfg = humanoid_config("crawl", args.preset)
+    from dcob_jax.presets import LONG_RUN
+
+    cfg = humanoid_config("crawl", args.preset, **(LONG_RUN if args.long_run else {}))
     t_all = time.perf_counter()
     for e in (int(x) for x in args.e.split(",")):
         t_start = time.perf_counter()
@@ -131,7 +133,8 @@ def inflight(args):
             emit(dict(bench="humanoid_inflight", episodes_in_flight=e, skipped="time bound"), args.out)
             continue
         exp = humanoid_experiment(cfg, seeds=args.seeds, episodes=args.episodes,
-                                  episodes_in_flight=e, bf=args.bf)
+                                  episodes_in_flight=e, bf=args.bf, backend=args.backend,
+                                  threads=args.threads)
         keys, h, a = exp.device_inputs()
         st = jax.block_until_ready(runner.batched_init(exp.program)(keys, h, a, exp.shared))
         state_bytes = _state_bytes(st)
@@ -149,7 +152,10 @@ def inflight(args):
         steps = w * e * ticks * cfg.substeps
         done = int(np.asarray(st.learner.n_eps).sum()) - n0
         decisions = _decisions(st) - d0
-        emit(dict(bench="humanoid_inflight", learners=w, episodes_in_flight=e, worlds=w * e,
+        emit(dict(bench="humanoid_inflight", backend=args.backend, threads=args.threads,
+                  physics_dt=cfg.physics_dt, self_collision=cfg.self_collision,
+                  solver_iterations=cfg.solver_iterations,
+                  learners=w, episodes_in_flight=e, worlds=w * e,
                   action_sets=list(exp.bundle.names), num_actions=exp.bundle.max_actions,
                   num_bfs=exp.program.num_features, ticks=ticks, chunks=chunks,
                   ticks_per_chunk=args.ticks, compile_s=compile_s, run_s=run_s,
@@ -290,6 +296,9 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--e", default="1,8,32,64", help="episodes in flight per learner (inflight, memory)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per action set (inflight)")
+    p.add_argument("--backend", default="mjx", choices=("mjx", "native"), help="inflight: physics engine")
+    p.add_argument("--threads", type=int, default=1, help="inflight, native: CPU threads")
+    p.add_argument("--long-run", action="store_true", help="inflight: the LONG_RUN physics settings")
     p.add_argument("--seconds-per-e", type=float, default=60.0,
                    help="run time per E after its compile (inflight)")
     p.add_argument("--total-s", type=float, default=1e9,
