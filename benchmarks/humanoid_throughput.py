@@ -152,7 +152,7 @@ def inflight(args):
         steps = w * e * ticks * cfg.substeps
         done = int(np.asarray(st.learner.n_eps).sum()) - n0
         decisions = _decisions(st) - d0
-        emit(dict(bench="humanoid_inflight", backend=args.backend, threads=args.threads,
+        emit(dict(bench="humanoid_inflight", engine=args.backend, threads=args.threads,
                   physics_dt=cfg.physics_dt, self_collision=cfg.self_collision,
                   solver_iterations=cfg.solver_iterations,
                   learners=w, episodes_in_flight=e, worlds=w * e,
