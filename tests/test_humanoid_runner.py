@@ -8,18 +8,12 @@ pytest.importorskip("mujoco")
 from dcob_jax import runner  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.experiments import humanoid_experiment  # noqa: E402
-from dcob_jax.ngnet import make_basis_set  # noqa: E402
+from e1_cases import _small_humanoid_basis  # noqa: E402
 
 pytestmark = pytest.mark.mjx
 
 
-def _small_basis(k=12, seed=0):
-    rng = np.random.default_rng(seed)
-    x0 = np.zeros(21)
-    x0[0], x0[1] = 0.242095, 1.0
-    scale = np.r_[0.05, [0.1] * 4, [0.5] * 5, [0.3] * 3, [1.0] * 3, [2.0] * 5]
-    mu = x0 + rng.normal(size=(k, 21)) * scale
-    return make_basis_set(mu, np.stack([np.diag(1 / scale ** 2)] * k))
+_small_basis = _small_humanoid_basis  # the same small 21-D set as the E = 1 references
 
 
 @pytest.fixture(scope="module")
