@@ -127,14 +127,16 @@ def inflight(args):
 
     cfg = humanoid_config("crawl", args.preset, **(LONG_RUN if args.long_run else {}))
     t_all = time.perf_counter()
-    for e in (int(x) for x in args.e.split(",")):
+    runs = [(int(x), f) for x in args.e.split(",") for f in args.decisions.split(",")]
+    for e, form in runs:
         t_start = time.perf_counter()
         if t_start - t_all > args.total_s - args.seconds_per_e:  # not enough time left
-            emit(dict(bench="humanoid_inflight", episodes_in_flight=e, skipped="time bound"), args.out)
+            emit(dict(bench="humanoid_inflight", episodes_in_flight=e, decision_form=form,
+                      skipped="time bound"), args.out)
             continue
         exp = humanoid_experiment(cfg, seeds=args.seeds, episodes=args.episodes,
                                   episodes_in_flight=e, bf=args.bf, backend=args.backend,
-                                  threads=args.threads)
+                                  threads=args.threads, decisions=form)
         keys, h, a = exp.device_inputs()
         st = jax.block_until_ready(runner.batched_init(exp.program)(keys, h, a, exp.shared))
         state_bytes = _state_bytes(st)
@@ -155,7 +157,7 @@ def inflight(args):
         emit(dict(bench="humanoid_inflight", engine=args.backend, threads=args.threads,
                   physics_dt=cfg.physics_dt, self_collision=cfg.self_collision,
                   solver_iterations=cfg.solver_iterations,
-                  learners=w, episodes_in_flight=e, worlds=w * e,
+                  learners=w, episodes_in_flight=e, worlds=w * e, decision_form=exp.program.decisions,
                   action_sets=list(exp.bundle.names), num_actions=exp.bundle.max_actions,
                   num_bfs=exp.program.num_features, ticks=ticks, chunks=chunks,
                   ticks_per_chunk=args.ticks, compile_s=compile_s, run_s=run_s,
@@ -299,6 +301,8 @@ def main():
     p.add_argument("--backend", default="mjx", choices=("mjx", "native"), help="inflight: physics engine")
     p.add_argument("--threads", type=int, default=1, help="inflight, native: CPU threads")
     p.add_argument("--long-run", action="store_true", help="inflight: the LONG_RUN physics settings")
+    p.add_argument("--decisions", default="auto",
+                   help="inflight: decision forms to compare, comma-separated (auto, batched, gathered)")
     p.add_argument("--seconds-per-e", type=float, default=60.0,
                    help="run time per E after its compile (inflight)")
     p.add_argument("--total-s", type=float, default=1e9,

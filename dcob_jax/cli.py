@@ -22,7 +22,7 @@ import sys
 import time
 import zipfile
 
-from dcob_jax.cli_common import (UsageError, _devices, _file_stem, _Formatter, _int_at_least,
+from dcob_jax.cli_common import (UsageError, _devices, _file_stem, _Formatter, _int_at_least, _seed_list,
                                  _Parser, check_out_dir, import_mjx, quiet_warp)
 
 
@@ -207,7 +207,8 @@ def _humanoid_parser() -> argparse.ArgumentParser:
                 "comparisons of Figs. 6 (crawl) and 8 (jump): DCOB vs GRID3 and GRID5, batched "
                 "over action sets and seeds on MuJoCo MJX (needs the mjx extra).")
     p.add_argument("--task", default="crawl", help="'crawl' or 'jump'")
-    p.add_argument("--seeds", type=_int_at_least(1), default=10, metavar="N", help="runs per action set")
+    p.add_argument("--seeds", type=_seed_list, default="10", metavar="N|LIST",
+                   help="runs per action set: N (seeds 0…N−1) or a list: 5-9, 0,3")
     p.add_argument("--episodes", type=_int_at_least(1), default=None, metavar="N",
                    help="episodes per run (default: crawl 2000, jump 5000)")
     p.add_argument("--preset", default="paper", help="'paper' or 'skyai'")
@@ -230,6 +231,8 @@ def _humanoid_parser() -> argparse.ArgumentParser:
                    help="episodes each learner runs at once (1: the paper's algorithm)")
     p.add_argument("--long-run", action="store_true",
                    help="the recommended long-run physics: contact pairs, 0.5 ms, Newton 4/4")
+    p.add_argument("--decisions", default="auto", choices=("auto", "batched", "gathered"), metavar="FORM",
+                   help="gathered (fast on CPU cores), batched (GPU) or auto (by device)")
     p.add_argument("--max-minutes", type=float, default=None, metavar="M",
                    help="stop (resumably) after the chunk that passes M minutes of running")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
@@ -261,22 +264,23 @@ def _humanoid(args) -> int:
     out = args.out or os.path.join("runs", args.task)
     check_out_dir(out)
     _enable_compilation_cache()
-    from dcob_jax.experiments import humanoid_experiment
+    from dcob_jax.experiments import humanoid_experiment, resolve_decisions
     from dcob_jax.plots import plot_learning_curves
     from dcob_jax.results import summarise
 
+    decisions = resolve_decisions(args.decisions)
     try:
         with quiet_warp():
             exp = humanoid_experiment(cfg, action_sets=names, seeds=args.seeds,
                                       episodes=args.episodes, bf=args.bf, backend=args.backend,
-                                      threads=threads,
+                                      threads=threads, decisions=decisions,
                                       episodes_in_flight=args.episodes_in_flight)
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     t0 = time.perf_counter()
-    print(f"[{args.task}] {len(names) * args.seeds} learners, "
+    print(f"[{args.task}] {len(names) * len(args.seeds)} learners, "
           f"backend {args.backend}" + (f" ({threads} threads)" if args.backend == "native" else "")
-          + f", E = {args.episodes_in_flight}, physics {cfg.physics_dt * 1e3:g} ms, "
+          + f", E = {args.episodes_in_flight}, {decisions} decisions, physics {cfg.physics_dt * 1e3:g} ms, "
           f"contacts {cfg.self_collision}, Newton {cfg.solver_iterations}/{cfg.ls_iterations}",
           file=sys.stderr, flush=True)
     res = _run(exp, args, out, args.task, overrides, devices=args.devices, save_theta=True,
@@ -289,9 +293,9 @@ def _humanoid(args) -> int:
               f"run the same command again to continue", file=sys.stderr)
     rows = summarise(res)
     png = plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
-                               title=f"{args.task}, {args.preset} preset, mean of {args.seeds} runs")
+                               title=f"{args.task}, {args.preset} preset, mean of {len(args.seeds)} runs")
     table = _write_summary(out, args.task, f"Humanoid {args.task} ({args.preset} preset, "
-                           f"{args.seeds} seeds, {res.returns.shape[1]} episodes)", rows, res, wall)
+                           f"{len(args.seeds)} seeds, {res.returns.shape[1]} episodes)", rows, res, wall)
     from dcob_jax.plots import figure_report
 
     fig = figure_report(res, task=args.task, out_dir=out, stem=args.task + "_figure")

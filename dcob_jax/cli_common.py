@@ -50,6 +50,31 @@ def _int_at_least(lo: int):
     return parse
 
 
+def _seed_list(text: str) -> list[int]:
+    """--seeds: a count N (seeds 0 … N−1), a list '5,6,7' or a range '5-9' (both ends included),
+    or a mix of both ('0-2,7'). A figure's learners can so be split over several processes or
+    machines and merged afterwards (scripts/merge_runs.py)."""
+    hint = "expected a count N >= 1, a list like 5,6,7 or a range like 5-9"
+    t = text.strip()
+    if t.isdigit():
+        n = int(t)
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"got {n}; {hint}")
+        return list(range(n))
+    seeds: list[int] = []
+    for part in t.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise argparse.ArgumentTypeError(f"got {text!r}; {hint}")
+        a, b = int(lo), int(hi) if sep else int(lo)
+        if b < a:
+            raise argparse.ArgumentTypeError(f"got {text!r}: range {part!r} is empty; {hint}")
+        seeds.extend(range(a, b + 1))
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"got {text!r}: a seed appears twice; {hint}")
+    return seeds
+
+
 def _file_stem(text: str) -> str:
     seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
     if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:

@@ -20,7 +20,8 @@ from dcob_jax.presets import humanoid_config, nav_config, to_dict
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import BasisSet, jittered_grid
 from dcob_jax.bf.dat_format import load_ngnet
-from dcob_jax.runner.experiment import Experiment, check_episodes_in_flight, make_experiment
+from dcob_jax.runner.experiment import (DECISIONS, Experiment, check_episodes_in_flight,
+                                       make_experiment)
 
 FIG4_ACTION_SETS = ("DCOB", "R3", "R4", "R6", "R8", "R16", "R32", "R64")
 
@@ -108,6 +109,15 @@ def default_humanoid_bf(preset: str) -> str:
     return path
 
 
+def resolve_decisions(decisions: str) -> str:
+    """'auto' → 'gathered' where JAX computes on the CPU, 'batched' on an accelerator."""
+    if decisions != "auto":
+        return decisions
+    import jax
+
+    return "gathered" if jax.default_backend() == "cpu" else "batched"
+
+
 def humanoid_action_sets(names: Sequence[str], cfg: HumanoidConfig) -> list[asets.ActionSetSpec]:
     specs = []
     for n in asets.parse_action_set_names(names, allowed="grid"):
@@ -125,7 +135,7 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
                         hypers=None, steps_per_slot: int = 1, skip_idle_decisions: bool = True,
                         phys=None, dtype=jnp.float32, policy=None,
                         episodes_in_flight: int = 1, backend: str = "mjx",
-                        threads: int = 1) -> Experiment:
+                        threads: int = 1, decisions: str = "auto") -> Experiment:
     """The crawl or jump comparison (Figs. 6, 8): DCOB, GRID3, GRID5 × seeds in one program.
 
     One slot is one 5-ms control tick (the physics dominates; a decision is taken only at the
@@ -136,9 +146,13 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
     at once, each on its own world (1: the paper's algorithm). ``backend``: ``'mjx'`` (MJX-JAX,
     on whatever device JAX uses) or ``'native'`` (C MuJoCo in the shared formulation on
     ``threads`` CPU threads, :mod:`dcob_jax.humanoid.native`); recorded in the metadata.
+    ``decisions``: 'batched', 'gathered' or 'auto' (gathered where JAX runs on the CPU, batched
+    on a GPU; :func:`dcob_jax.runner.loop.batched_chunk` says why). The two forms round
+    differently, so a run resumes only with the form it started with.
     """
     check_episodes_in_flight(episodes_in_flight)
     check_choice("backend", backend, ("mjx", "native"))
+    check_choice("decisions", decisions, ("auto",) + DECISIONS)
     check_positive_int("threads", threads)
     if isinstance(cfg, str):
         cfg = humanoid_config(cfg, preset)
@@ -155,4 +169,5 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
         steps_per_slot=steps_per_slot, dtype=dtype,
         batch_axis=skip_idle_decisions, policy=policy, episodes_in_flight=episodes_in_flight,
+        decisions=resolve_decisions(decisions),
         metadata=dict(config=to_dict(cfg), bf=bf_info, backend=backend, threads=threads))

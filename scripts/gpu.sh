@@ -12,6 +12,15 @@
 #   bash scripts/gpu.sh owed            what is still owed to a GPU (README, docs/humanoid_throughput.md
 #                                       "Not measured"): the skyai basis set; the pipeline at
 #                                       B = 16384, 256, 1 beside bare B = 1024; the knobs not yet timed
+#   bash scripts/gpu.sh parts TASK S..  figure parts on the machine's CPU cores (native backend, long-run
+#                                       setting, E = 1, gathered decisions): one process per seed list
+#                                       S as --seeds reads it (5-5 is seed 5 alone; 5 is seeds 0-4),
+#                                       e.g. 5-5 6-6 7-7 8-8 9-9, resuming what runs/parts_TASK holds (carry
+#                                       it), stopping after MAX_MINUTES (default 8); the folder comes
+#                                       back as $OUT/parts_TASK.tar.gz (split into 15 MB pieces if
+#                                       larger). BG_BF=1 regenerates both presets' basis sets on the
+#                                       GPU meanwhile (as `bf`, spec size 256 x 20 s); PART_ARGS: more
+#                                       dcob-humanoid flags (e.g. --episodes 3 for a trial)
 #   bash scripts/gpu.sh physics         the physics study (issue 13): MJX at 2048 worlds (all pairs vs
 #                                       explicit pairs, 0.2/0.5/1 ms, Newton 10/10 vs 4/4); native MuJoCo
 #                                       on the host's cores (16, 8, 1 threads); the native task tick;
@@ -27,7 +36,7 @@ set -u
 SELF="$(cd "$(dirname "$0")" && pwd)/$(basename "$0")"
 cd "$(dirname "$SELF")/.."
 job=${1:-}
-case "$job" in bf|short-runs|throughput|owed|physics) ;; *) sed -n '2,21p' "$SELF"; exit 2 ;; esac
+case "$job" in bf|short-runs|throughput|owed|physics|parts) ;; *) sed -n "2,32p" "$SELF"; exit 2 ;; esac
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 [ -n "${LOCAL_TEST:-}" ] || python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl
@@ -97,6 +106,37 @@ owed)
   s knobs
   timeout ${T_KNOBS:-100} python3 -m benchmarks.humanoid_throughput knobs --batch 1024 --ticks 20 --repeats 2 \
     --variants dt_0.5ms_newton_it4_ls4,floor_only_dt_1ms,cg --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | WIDTH=160 quiet
+  ;;
+parts)
+  task=${2:?task}; shift 2
+  dir=runs/parts_$task
+  mkdir -p "$dir"
+  if [ -n "${BG_BF:-}" ]; then
+    for p in paper skyai; do
+      mkdir -p "/tmp/bf_$p"
+      XLA_PYTHON_CLIENT_MEM_FRACTION=0.45 timeout ${T_BF:-570} "${NGNET_EM[@]}" --preset $p --seed 0 \
+        --episodes 256 --seconds 20 --units 200 --no-plots --out "/tmp/bf_$p" > "/tmp/bf_$p/log.txt" 2>&1 &
+    done
+  fi
+  HUM=(python3 -c 'import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))')
+  for seeds in "$@"; do
+    mkdir -p "$dir/s$seeds"
+    JAX_PLATFORMS=cpu timeout ${T_PART:-585} "${HUM[@]}" --task "$task" --seeds "$seeds" --backend native \
+      --long-run --threads ${THREADS:-2} --slots-per-chunk ${SLOTS:-2000} --max-minutes ${MAX_MINUTES:-8} \
+      --out "$dir/s$seeds" ${PART_ARGS:-} >> "$dir/s$seeds/log.txt" 2>&1 &
+  done
+  wait
+  s "parts done"
+  for seeds in "$@"; do echo "seeds $seeds:"; tr '\r' '\n' < "$dir/s$seeds/log.txt" | grep -v "Failed to import" | grep -E "^\[|chunk|error|stopped" | tail -3 | cut -c1-240; done
+  if [ -n "${BG_BF:-}" ]; then
+    for p in paper skyai; do grep -v iteration "/tmp/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" -C /tmp "bf_$p"; done
+  fi
+  tar czf "/tmp/parts_$task.tar.gz" "$dir"
+  if [ "$(stat -c %s "/tmp/parts_$task.tar.gz")" -gt 15000000 ]; then
+    split -b 15000000 "/tmp/parts_$task.tar.gz" "$OUT/parts_$task.tar.gz.part-"
+  else
+    cp "/tmp/parts_$task.tar.gz" "$OUT/"
+  fi
   ;;
 physics)
   J="$OUT/humanoid_physics_gpu.jsonl"

@@ -169,6 +169,10 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--threads", "0"], "--threads: got 0"),
     (["--backend", "warp"], "--backend"),
     (["--max-minutes", "0"], "--max-minutes: got 0"),
+    (["--seeds", "9-3"], "--seeds: got '9-3': range '9-3' is empty"),
+    (["--seeds", "1,2,1"], "--seeds: got '1,2,1': a seed appears twice"),
+    (["--seeds", "a-b"], "--seeds: got 'a-b'; expected a count"),
+    (["--decisions", "sometimes"], "--decisions"),
 ]
 
 

@@ -8,6 +8,7 @@ MJX rollout each (about a minute apiece on a small CPU): marked ``mjx``.
 from __future__ import annotations
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -353,13 +354,13 @@ def test_native_agrees_with_mjx(task_name):
 # --------------------------------------------------------------------------------------------
 
 
-def _native_experiment():
+def _native_experiment(sets=("DCOB", "GRID3"), seeds=2, episodes=2, time_limit_s=0.1, **kw):
     from dcob_jax import runner
     from dcob_jax.dcob import nearest_bf_distances
     from dcob_jax.experiments import humanoid_action_sets
     from dcob_jax.ngnet import make_basis_set
 
-    cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)
+    cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=time_limit_s)
     rng = np.random.default_rng(0)
     x0 = np.zeros(21)
     x0[0], x0[1] = 0.242095, 1.0
@@ -368,9 +369,9 @@ def _native_experiment():
     basis = make_basis_set(mu, np.stack([np.diag(1 / scale ** 2)] * 12))
     task = env.make_task(cfg, backend="native", threads=2)
     return runner.make_experiment(
-        task, humanoid_action_sets(("DCOB", "GRID3"), cfg), basis,
+        task, humanoid_action_sets(sets, cfg), basis,
         nearest_bf_distances(basis, "l2"), cfg.learner, distance_norm="l2",
-        reference_offset=cfg.reference_offset, seeds=2, episodes=2)
+        reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, **kw)
 
 
 @pytest.mark.slow
@@ -389,6 +390,99 @@ def test_runner_on_native_backend_chunks_exactly(tmp_path):
     np.testing.assert_array_equal(res_a.returns, res_b.returns)
     np.testing.assert_array_equal(res_a.ep_len, res_b.ep_len)
     assert np.all(res_a.ep_end & 2)  # the 0.1-s time limit, a truncation
+
+
+def _run_quiet(exp):
+    from dcob_jax import runner
+
+    return runner.run(exp, slots_per_chunk=100, progress=False, compact=False)
+
+
+def test_gathered_decisions_equal_batched_and_are_batch_independent():
+    """Gathered decisions (each deciding learner alone, on its own set's rows of θ) are the
+    batched program up to the rounding of the matrix-vector products: the same episodes (lengths
+    and decisions, hence the same actions) and returns within float32 rounding, for DCOB, GRID3
+    and GRID5 (3125 rows) side by side. And a gathered learner gives bit for bit the same run
+    alone as beside the other sets (no dependence on the batch or on the padding to GRID5)."""
+    kw = dict(sets=("DCOB", "GRID3", "GRID5"), episodes=4, time_limit_s=0.3, batch_axis=True)
+    batched = _run_quiet(_native_experiment(decisions="batched", **kw))
+    exp = _native_experiment(decisions="gathered", **kw)
+    assert exp.program.decisions == "gathered" and exp.metadata["decisions"] == "gathered"
+    assert exp.program.set_sizes == tuple(exp.bundle.num_actions)
+    gathered = _run_quiet(exp)
+    assert gathered.info["complete"] and np.all(gathered.completed == 4)
+    np.testing.assert_array_equal(gathered.ep_len, batched.ep_len)
+    np.testing.assert_array_equal(gathered.ep_actions, batched.ep_actions)
+    np.testing.assert_allclose(gathered.returns, batched.returns, rtol=1e-5, atol=1e-5)
+    alone = _run_quiet(_native_experiment(decisions="gathered", **dict(kw, sets=("GRID5",), seeds=[1])))
+    np.testing.assert_array_equal(alone.returns[0], gathered.returns[5])  # GRID5, seed 1
+    np.testing.assert_array_equal(alone.ep_len[0], gathered.ep_len[5])
+
+
+@pytest.mark.slow
+def test_gathered_decisions_with_episodes_in_flight():
+    """E = 3: gathered decisions (a slot that did not end skips its work with a real branch)
+    give the batched program's episodes."""
+    kw = dict(sets=("DCOB", "GRID5"), episodes=5, time_limit_s=0.2, batch_axis=True,
+              episodes_in_flight=3)
+    batched = _run_quiet(_native_experiment(decisions="batched", **kw))
+    gathered = _run_quiet(_native_experiment(decisions="gathered", **kw))
+    np.testing.assert_array_equal(gathered.ep_len, batched.ep_len)
+    np.testing.assert_array_equal(gathered.ep_slot, batched.ep_slot)
+    np.testing.assert_allclose(gathered.returns, batched.returns, rtol=1e-5, atol=1e-5)
+
+
+def test_split_seeds_merge_to_the_joint_run(tmp_path):
+    """A figure split over processes by seed and merged (scripts/merge_runs.py) is the joint run,
+    bit for bit (native backend, gathered decisions); the merge refuses a learner twice and parts
+    of another experiment, naming what differs."""
+    import subprocess
+    import sys
+
+    from dcob_jax import runner
+    from dcob_jax.results.io import load_result
+    from dcob_jax.results.merge import merge_results
+
+    kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.2, batch_axis=True,
+              decisions="gathered")
+    joint = runner.run(_native_experiment(seeds=[0, 1], **kw), out_dir=str(tmp_path / "joint"),
+                       name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
+    for i, seeds in enumerate(([1], [0])):
+        runner.run(_native_experiment(seeds=seeds, **kw), out_dir=str(tmp_path / f"p{i}"),
+                   name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
+    script = os.path.join(os.path.dirname(os.path.dirname(__file__)), "scripts", "merge_runs.py")
+    out = subprocess.run([sys.executable, script, "--task", "crawl", "--out", str(tmp_path / "m"),
+                          str(tmp_path / "p0"), str(tmp_path / "p1")], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    merged = load_result(str(tmp_path / "m" / "crawl.npz"))
+    for f in ("returns", "ep_len", "ep_actions", "ep_end", "completed"):
+        np.testing.assert_array_equal(getattr(merged, f), getattr(joint, f), err_msg=f)
+    np.testing.assert_array_equal(merged.labels["seed"], joint.labels["seed"])
+    assert merged.info["metadata"]["seeds"] == [0, 1] and merged.info["complete"]
+    with np.load(tmp_path / "m" / "crawl_theta.npz") as zm, np.load(tmp_path / "joint" / "crawl_theta.npz") as zj:
+        np.testing.assert_array_equal(zm["theta"], zj["theta"])
+    p0 = load_result(str(tmp_path / "p0" / "crawl.npz"))
+    with pytest.raises(ValueError, match="seed 1.*in both"):
+        merge_results([p0, p0])
+    other = p0._replace(info=dict(p0.info, metadata=dict(p0.info["metadata"], episodes=4)))
+    with pytest.raises(ValueError, match="metadata.episodes differs"):
+        merge_results([load_result(str(tmp_path / "p1" / "crawl.npz")), other])
+    bad = subprocess.run([sys.executable, script, "--task", "jump", "--out", str(tmp_path / "m"),
+                          str(tmp_path / "p0")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "no jump.npz" in bad.stderr
+
+
+def test_bad_decisions_form():
+    from dcob_jax import runner
+    from dcob_jax.experiments import humanoid_experiment
+
+    with pytest.raises(ValueError, match="decisions"):
+        _native_experiment(decisions="sometimes")
+    with pytest.raises(ValueError, match="decisions"):
+        humanoid_experiment("crawl", decisions="fast")
+    exp = _native_experiment(decisions="gathered")
+    with pytest.raises(ValueError, match="decisions"):
+        runner.batched_chunk(exp.program, 4, mesh=object())
 
 
 def test_action_plan_flags_come_from_the_specs():

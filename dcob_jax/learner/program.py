@@ -156,6 +156,15 @@ class LearnerProgram:
     # index) -> a, index the action's position in its episode (0 for the first action).
     # None: Boltzmann selection (learner.md §9).
     policy: Callable | None = None
+    # 'batched': the decision work is vmapped with the physics (masked for the learners that do
+    # not decide; the GPU's choice). 'gathered': the runner takes each deciding learner's
+    # decision on its own, unbatched, touching only the rows of θ its action set has (the CPU's
+    # choice; see :func:`dcob_jax.runner.loop.batched_chunk`). The two round the matrix-vector
+    # products differently, so they are two numerically distinct (equally valid) programs.
+    decisions: str = "batched"
+    # |A| of each action set of the run, by ``ActionSetParams.set_index`` (gathered decisions
+    # slice θ and the trace to these rows); None: every learner uses all ``num_actions`` rows
+    set_sizes: tuple[int, ...] | None = None
 
     def _choose(self, key, q, tau, valid, index):
         if self.policy is None:
@@ -215,8 +224,10 @@ class LearnerProgram:
         """The learner still has episodes to complete and has not diverged."""
         return (s.learner.n_eps < self.episodes) & ~s.learner.diverged
 
-    def tick(self, s: ProgramState, hyper: LearnerHyper, aset, shared: Shared) -> ProgramState:
-        """One tick: every running slot's action advances, then the ended ones decide in order."""
+    def advance(self, s: ProgramState):
+        """The first half of a tick: every running slot's action advances by up to
+        ``steps_per_slot`` task steps. Returns the state and ``ended`` (E,), the slots whose
+        action has ended and that now take a decision."""
         lrn, slots = s.learner, s.slots
         running = self.live(s) & slots.active
         act, out = self._over_slots(
@@ -228,7 +239,23 @@ class LearnerProgram:
         lrn = lrn._replace(diverged=lrn.diverged | env_div,
                            diverged_at=jnp.where(env_div & ~lrn.diverged, lrn.n_eps, lrn.diverged_at))
         ended = running & ~env_div & option.action_ended(act)
-        s = ProgramState(lrn, slots, s.log)
+        return ProgramState(lrn, slots, s.log), ended
+
+    def decide(self, s: ProgramState, hyper: LearnerHyper, aset, shared: Shared, ended) -> ProgramState:
+        """The second half of a tick for one learner taken alone (not under a vmap): the
+        decisions of the slots in ``ended``, each slot's skipped unless it ended, on the rows of
+        θ that the learner's action set has (``set_sizes``). The runner's gathered decisions
+        call this for each learner that decides."""
+        if self.set_sizes is None or len(set(self.set_sizes)) == 1:
+            rows = self.num_actions if self.set_sizes is None else self.set_sizes[0]
+            return self._decide_all(s, hyper, aset, shared, ended, rows=rows, alone=True)
+        branches = [lambda s_, r=r: self._decide_all(s_, hyper, aset, shared, ended, rows=r, alone=True)
+                    for r in self.set_sizes]
+        return jax.lax.switch(aset.set_index, branches, s)
+
+    def tick(self, s: ProgramState, hyper: LearnerHyper, aset, shared: Shared) -> ProgramState:
+        """One tick: every running slot's action advances, then the ended ones decide in order."""
+        s, ended = self.advance(s)
         if self.batch_axis is None:
             return self._decide_all(s, hyper, aset, shared, ended)
         any_ended = jax.lax.pmax(jnp.any(ended).astype(jnp.int32), self.batch_axis) > 0
@@ -246,8 +273,14 @@ class LearnerProgram:
         return s
 
     # ---------------------------------------------------------------------------------------
-    def _decide_all(self, s: ProgramState, hyper, aset, shared: Shared, ended) -> ProgramState:
+    def _decide_all(self, s: ProgramState, hyper, aset, shared: Shared, ended, *,
+                    rows: int | None = None, alone: bool = False) -> ProgramState:
         """The decisions of the slots in ``ended`` (E,), in slot order.
+
+        ``rows``: the θ-dependent work reads and writes only θ[:rows] and the traces' first rows
+        (the learner's own actions; the rows beyond stay zero). ``alone``: called for one learner
+        outside any vmap (gathered decisions), so a slot that did not end skips its work with a
+        real branch.
 
         What does not depend on θ (the keys, φ(x'), the reset state and its φ) is computed for all
         slots at once; the θ-dependent part (selection, the update, the episode log) is a scan
@@ -255,7 +288,9 @@ class LearnerProgram:
         Masked decisions are folded into the update's scalars and into single-element writes, so
         they cost no extra pass over θ, e or the log."""
         task, slots = self.task, s.slots
-        valid = asets.action_mask(aset, self.num_actions)
+        rows = self.num_actions if rows is None else int(rows)
+        sliced = rows < self.num_actions
+        valid = asets.action_mask(aset, rows)
         catch_up = self.episodes_in_flight > 1 and self.value_cache == "cached"
 
         # θ-independent inputs of every slot's decision
@@ -275,7 +310,9 @@ class LearnerProgram:
             do = ended_e & ~lrn.diverged
             act = sl.act
             final = do & (act.terminal_seen | act.truncated_seen)
-            theta = lrn.theta
+            theta = lrn.theta[:rows] if sliced else lrn.theta
+            trace_in = sl.trace[:rows] if sliced else sl.trace
+            dq_own = sl.dq_own[:rows] if sliced else sl.dq_own
             # 1–2. the next action at x' with the current θ (values cached, one update stale)
             q1 = q_values(theta, phi1_e)
             a1 = self._choose(k_act_e, q1, temperature(hyper, lrn.n_eps), valid, sl.ep_decisions + 1)
@@ -290,24 +327,29 @@ class LearnerProgram:
             elif catch_up:
                 # the cached values brought up to date with the other slots' updates since a_n
                 # was selected: θ as now, less this slot's own update that followed the selection
-                q_all = q_values(theta, sl.phi_n) - sl.dq_own
+                q_all = q_values(theta, sl.phi_n) - dq_own
                 q_n, v_n = q_all[sl.a], masked_max(q_all, valid)
             alpha = jnp.where(do, step_size(hyper, lrn.n_eps), 0.0).astype(self.dtype)
             upd = peng_q_lambda(
-                theta, sl.trace,
+                theta, trace_in,
                 Transition(a_tm1=sl.a, phi_tm1=jnp.where(do, sl.phi_n, 0.0), q_tm1=q_n, v_tm1=v_n,
                            r_t=act.r_acc, discount_t=discount, v_t=v1),
                 alpha=alpha, gamma=jnp.where(do, hyper.gamma, 1.0),
                 lambda_=jnp.where(do, hyper.lambda_, 1.0), trace_max=self.trace_max)
             delta_q = jnp.where(do, upd.delta_q, 0.0)
             if catch_up:  # Δθ·φ(x'), the own update's change of the values cached for a1
-                g_dot = jax.nn.one_hot(sl.a, self.num_actions, dtype=self.dtype) * jnp.dot(
+                g_dot = jax.nn.one_hot(sl.a, rows, dtype=self.dtype) * jnp.dot(
                     jnp.where(do, sl.phi_n, 0.0), phi1_e, precision=jax.lax.Precision.HIGHEST)
-                dq_next = jnp.where(final, 0.0, alpha * (upd.delta_v * q_values(sl.trace, phi1_e)
+                dq_next = jnp.where(final, 0.0, alpha * (upd.delta_v * q_values(trace_in, phi1_e)
                                                          + upd.delta_q * g_dot))
             else:
-                dq_next = sl.dq_own
+                dq_next = dq_own
             trace = upd.trace * (1.0 - final.astype(self.dtype))  # an episode end zeroes it
+            new_theta = upd.theta
+            if sliced:  # back into the full arrays; the rows beyond ``rows`` stay as they are
+                new_theta = lrn.theta.at[:rows].set(upd.theta)
+                trace = sl.trace.at[:rows].set(trace)
+                dq_next = jnp.zeros_like(sl.dq_own).at[:rows].set(dq_next)
             # θ changes only through δ, so a blow-up shows in δ and in V' (scalars)
             size = jnp.maximum(jnp.abs(upd.delta_v), jnp.maximum(jnp.abs(upd.delta_q), jnp.abs(v1)))
             blown = do & ~(size <= THETA_BLOWUP)  # also catches NaN
@@ -327,7 +369,7 @@ class LearnerProgram:
             q0 = q_values(upd.theta, phi0_e)
             a0 = self._choose(k_first_e, q0, temperature(hyper, n_eps), valid, jnp.zeros((), jnp.int32))
             lrn = LearnerState(
-                theta=upd.theta, n_eps=n_eps, started=lrn.started + start.astype(jnp.int32),
+                theta=new_theta, n_eps=n_eps, started=lrn.started + start.astype(jnp.int32),
                 diverged=lrn.diverged | blown,
                 diverged_at=jnp.where(blown & ~lrn.diverged, lrn.n_eps, lrn.diverged_at),
                 max_abs_delta=jnp.maximum(lrn.max_abs_delta, jnp.abs(delta_q)))
@@ -336,11 +378,15 @@ class LearnerProgram:
             return (lrn, log), ys
 
         def decide_or_skip(carry, xs):
+            skip = (carry, (jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), bool),
+                            xs[2].trace, xs[2].dq_own, xs[2].a, xs[2].q_n, xs[2].v_n))
+            if alone:  # one learner outside a vmap: a real branch (E = 1: the slot did end)
+                if self.episodes_in_flight == 1:
+                    return decide(carry, xs)
+                return jax.lax.cond(xs[1], lambda: decide(carry, xs), lambda: skip)
             if self.batch_axis is None:
                 return decide(carry, xs)
             any_e = jax.lax.pmax(xs[1].astype(jnp.int32), self.batch_axis) > 0
-            skip = (carry, (jnp.zeros((), bool), jnp.zeros((), bool), jnp.zeros((), bool),
-                            xs[2].trace, xs[2].dq_own, xs[2].a, xs[2].q_n, xs[2].v_n))
             return jax.lax.cond(any_e, lambda: decide(carry, xs), lambda: skip)
 
         e_idx = jnp.arange(self.episodes_in_flight, dtype=jnp.int32)

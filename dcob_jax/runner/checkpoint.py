@@ -35,7 +35,10 @@ NOT_IN_FINGERPRINT = ("threads",)
 
 def _semantic(meta):
     if isinstance(meta, dict):
-        return {k: _semantic(v) for k, v in meta.items() if k not in NOT_IN_FINGERPRINT}
+        # 'batched' decisions were the only form before the key existed: leaving it out keeps
+        # the fingerprints (and the checkpoints) of those runs valid
+        return {k: _semantic(v) for k, v in meta.items() if k not in NOT_IN_FINGERPRINT
+                and not (k == "decisions" and v == "batched")}
     if isinstance(meta, (list, tuple)):
         return [_semantic(v) for v in meta]
     return meta

@@ -18,12 +18,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import action_sets as asets
-from dcob_jax.checks import check_positive_int
+from dcob_jax.checks import check_choice, check_positive_int
 from dcob_jax.learner.config import LearnerConfig, LearnerHyper, validate_hyper
 from dcob_jax.learner.program import LearnerProgram, Shared
 from dcob_jax.ngnet import BasisSet, to_device
 
 WORLD_AXIS = "worlds"
+DECISIONS = ("batched", "gathered")  # how a batch takes its decisions (runner.loop.batched_chunk)
 
 
 # --------------------------------------------------------------------------------------------
@@ -128,13 +129,16 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
                     seeds, episodes: int, hypers=None, steps_per_slot: int | None = None,
                     dtype=jnp.float32,
                     batch_axis: bool = False, policy=None, metadata: dict | None = None,
-                    episodes_in_flight: int = 1) -> Experiment:
+                    episodes_in_flight: int = 1, decisions: str = "batched") -> Experiment:
     """Assemble an experiment from a task, action-set specs and a basis set (validated first).
 
     ``episodes``: each learner's budget N; ``episodes_in_flight``: E, the episodes each learner
     runs at once (see :mod:`dcob_jax.learner.program` for the semantics; 1 is the paper's
-    algorithm)."""
+    algorithm). ``decisions``: 'batched' or 'gathered' (see
+    :func:`dcob_jax.runner.loop.batched_chunk`; 'gathered' suits CPU cores when few learners
+    decide per tick)."""
     check_positive_int("episodes", episodes)
+    check_choice("decisions", decisions, DECISIONS)
     check_episodes_in_flight(episodes_in_flight)
     if basis.dim != task.state_dim:
         raise ValueError(f"basis: units of dimension {basis.dim}; the {task.name} task's state "
@@ -150,12 +154,13 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
         episodes=int(episodes), steps_per_slot=int(steps_per_slot),
         episodes_in_flight=int(episodes_in_flight), bootstrap_at_end=learner.bootstrap_at_end,
         value_cache=learner.value_cache, trace_max=float(learner.trace_max), dtype=dtype,
-        batch_axis=WORLD_AXIS if batch_axis else None, policy=policy)
+        batch_axis=WORLD_AXIS if batch_axis else None, policy=policy, decisions=decisions,
+        set_sizes=tuple(int(n) for n in bundle.num_actions))
     shared = make_shared(task, basis, d_n, bundle.tables, dtype)
     meta = dict(task=task.name, task_info=task.info, action_sets=list(bundle.names),
                 num_actions=list(bundle.num_actions), max_actions=bundle.max_actions,
                 num_bfs=basis.num_units, bf_dim=basis.dim, episodes=int(episodes),
-                episodes_in_flight=int(episodes_in_flight),
+                episodes_in_flight=int(episodes_in_flight), decisions=decisions,
                 steps_per_slot=int(steps_per_slot), max_action_steps=bundle.max_steps,
                 learner=dataclasses.asdict(learner), worlds=worlds.size,
                 seeds=sorted(set(worlds.seed.tolist())),

@@ -14,6 +14,7 @@ Two entry points:
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from typing import Callable
@@ -44,12 +45,25 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
     """jit of ``num_slots`` ticks of vmap(tick) over learners (one chunk). A tick at which no
     learner of the batch is live is skipped, so a chunk costs little once all have finished.
 
+    With ``program.decisions == 'gathered'`` a tick is the physics of every learner (vmapped)
+    followed by a loop over the learners that decide, each taking its decisions alone on its own
+    rows of θ (:meth:`LearnerProgram.decide`); the others pay nothing. On CPU cores this is the
+    fast form: a Fig. 6 batch of 30 learners has a learner ending an action on most ticks, but
+    only one or two at a time, and a masked vmapped decision costs every learner a pass over θ
+    and its trace padded to the largest set (GRID5's 3125 rows). On a GPU the vmapped form is
+    the fast one.
+
     With a ``mesh`` (see :func:`world_mesh`) the learner axis of every input and output is sharded
     over it and the shared data replicated, so a chunk's output state is a valid input of the next
     chunk (without ``out_shardings`` XLA may replicate zero-size leaves, e.g. MJX's empty mocap
     arrays, and an AOT-compiled chunk would then refuse them)."""
-    vtick = jax.vmap(program.tick, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS)
     vlive = jax.vmap(program.live)
+    if program.decisions == "gathered":
+        if mesh is not None:
+            raise ValueError("decisions: 'gathered' runs on one device; use 'batched' with devices")
+        vtick = functools.partial(_gathered_tick, program)
+    else:
+        vtick = jax.vmap(program.tick, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS)
 
     def chunk(state, hyper, aset, shared):
         def body(s, _):
@@ -66,6 +80,24 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
     rep = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     return jax.jit(chunk, donate_argnums=donate_argnums, in_shardings=(part, part, part, rep),
                    out_shardings=part)
+
+
+def _gathered_tick(program: LearnerProgram, states: ProgramState, hyper, aset, shared) -> ProgramState:
+    """One tick of a batch with gathered decisions: the physics of every learner at once, then
+    each learner that has a slot whose action ended takes its decisions alone, in learner order
+    (learners share nothing, so the order changes no number)."""
+    states, ended = jax.vmap(program.advance)(states)
+    deciding = jnp.any(ended, axis=-1)
+    width = deciding.shape[0]
+    order = jnp.nonzero(deciding, size=width, fill_value=0)[0]
+
+    def one(k, st):
+        i = order[k]
+        take = lambda t: jax.tree.map(lambda v: jax.lax.dynamic_index_in_dim(v, i, 0, False), t)  # noqa: E731
+        s_i = program.decide(take(st), take(hyper), take(aset), shared, take(ended))
+        return jax.tree.map(lambda v, u: jax.lax.dynamic_update_index_in_dim(v, u, i, 0), st, s_i)
+
+    return jax.lax.fori_loop(0, jnp.sum(deciding.astype(jnp.int32)), one, states)
 
 
 def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
