@@ -35,6 +35,11 @@ class Task(NamedTuple):
     begin_action(state) -> state             called when an action starts (per-action latches)
     step(state, ref (command_dim,), mode) -> (state, StepOut)
                                              one step under the action's command
+    step_masked(state, ref, mode, on) -> (state, StepOut)
+                                             optional: ``step`` where ``on``, and where not any
+                                             cheap state (the runner masks its outputs and never
+                                             reads that world again); lets an engine skip the
+                                             physics of finished learners and idle slots
     """
 
     name: str
@@ -52,3 +57,4 @@ class Task(NamedTuple):
     # True when reset(key) ignores its key: the runner then computes the start state once per
     # run instead of at every decision.
     deterministic_reset: bool = False
+    step_masked: Callable[[Any, jnp.ndarray, jnp.ndarray, jnp.ndarray], tuple[Any, StepOut]] | None = None

@@ -42,7 +42,9 @@ def run_steps(task: Task, statics: asets.ActionStatics, act: ActionInProgress, r
     or once the action has run its ``n_steps``.
 
     With ``num_steps == 1`` a non-running environment still steps (no select over a large, for MJX,
-    state): its rewards and events are masked and it takes no more decisions."""
+    state): its rewards and events are masked and it takes no more decisions. A task with
+    ``step_masked`` (the native engine) is told which environments run, and skips the physics of
+    the others: a finished learner or an idle slot then costs no simulation."""
     c_p = jnp.asarray(statics.c_p)
     plan = act.plan
 
@@ -51,7 +53,10 @@ def run_steps(task: Task, statics: asets.ActionStatics, act: ActionInProgress, r
         on = running & (i < plan.n_steps)
         q_now = task.observe(env)[c_p]
         ref = asets.step_reference(plan, i, q_now, statics.dt, statics.reference_offset)
-        env_next, out = task.step(env, ref, plan.mode)
+        if num_steps == 1 and task.step_masked is not None:
+            env_next, out = task.step_masked(env, ref, plan.mode, on)
+        else:
+            env_next, out = task.step(env, ref, plan.mode)
         if num_steps == 1:
             env = env_next
         else:

@@ -7,6 +7,7 @@ MJX rollout each (about a minute apiece on a small CPU): marked ``mjx``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -470,6 +471,36 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     bad = subprocess.run([sys.executable, script, "--task", "jump", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0")], capture_output=True, text=True)
     assert bad.returncode == 2 and "no jump.npz" in bad.stderr
+
+
+def test_skipping_idle_physics_changes_nothing():
+    """The native task skips the physics of worlds that do not run (finished learners, idle
+    slots: Task.step_masked); the results equal those of stepping every world. E = 2 with an odd
+    budget leaves a slot idle at the end, and the two sets finish at different ticks."""
+    kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.15, batch_axis=True,
+              decisions="gathered", episodes_in_flight=2)
+    exp = _native_experiment(**kw)
+    assert exp.program.task.step_masked is not None
+    skip = _run_quiet(exp)
+    exp_all = dataclasses.replace(exp, program=dataclasses.replace(
+        exp.program, task=exp.program.task._replace(step_masked=None)))
+    every = _run_quiet(exp_all)
+    for f in ("returns", "ep_len", "ep_actions", "ep_slot", "completed"):
+        np.testing.assert_array_equal(getattr(skip, f), getattr(every, f), err_msg=f)
+
+
+def test_tick_skips_inactive_worlds():
+    """Tick(active=…) simulates only the active worlds and keeps the others' state bits."""
+    m = native.native_model(humanoid_config("crawl", "paper", physics_dt=0.0005, substeps=10))
+    tick = native.Tick(m, 10, 1)
+    bits = np.stack([native.to_bits(native.initial_state(m))] * 3)
+    target = np.zeros((3, 17))
+    target[:, 1] = 0.5
+    full = tick(bits, target)
+    part = tick(bits, target, active=np.array([True, False, True]))
+    np.testing.assert_array_equal(part[0][[0, 2]], full[0][[0, 2]])
+    np.testing.assert_array_equal(part[0][1], bits[1])
+    assert not np.array_equal(full[0][1], bits[1])
 
 
 def test_bad_decisions_form():

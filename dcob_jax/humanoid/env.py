@@ -240,8 +240,9 @@ def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
         return NativeData(jnp.asarray(bits0), jnp.asarray(qpos0, dtype),
                           jnp.asarray(qvel0, dtype))
 
-    def physics(bits, target):
-        """The C tick behind ``jax.pure_callback``; vmap hands it the whole batch at once.
+    def physics(bits, target, on):
+        """The C tick behind ``jax.pure_callback``; vmap hands it the whole batch at once, and
+        ``on`` says which worlds to simulate (the others are skipped: see Task.step_masked).
 
         In float32 the arrays cross as they are. In float64 they cross as raw uint32 bits
         both ways: the callback's thread does not see a scoped x64 switch (``jax.enable_x64``)
@@ -257,25 +258,25 @@ def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
             shapes = [jax.ShapeDtypeStruct(z, target.dtype) for z in sizes]
         shapes = (jax.ShapeDtypeStruct(bits.shape, jnp.uint32), *shapes)
 
-        def host_tick(bits_h, target_h):
+        def host_tick(bits_h, target_h, on_h):
             if not wide:
-                return tick(bits_h, np.asarray(target_h), np.float32)
+                return tick(bits_h, np.asarray(target_h), np.float32, active=on_h)
             target_h = np.ascontiguousarray(target_h).view(np.float64)[..., 0]
-            out = tick(bits_h, target_h, np.float64)
+            out = tick(bits_h, target_h, np.float64, active=on_h)
             return (out[0], *(np.ascontiguousarray(a)[..., None].view(np.uint32) for a in out[1:]))
 
-        out = jax.pure_callback(host_tick, shapes, bits, target, vmap_method="broadcast_all")
+        out = jax.pure_callback(host_tick, shapes, bits, target, on, vmap_method="broadcast_all")
         if wide:
             out = (out[0], *(jax.lax.bitcast_convert_type(a, jnp.float64) for a in out[1:]))
         return out
 
-    def step(state: HumanoidState, ref, mode):
-        """One 5-ms tick (§9, §10.6 steps 2–3), its physics on C MuJoCo."""
+    def step_masked(state: HumanoidState, ref, mode, on):
+        """One 5-ms tick (§9, §10.6 steps 2–3), its physics on C MuJoCo where ``on``."""
         data = jax.tree.map(lambda a, b: jnp.where(state.diverged, a, b),
                             initial_data(), state.data)
         dtype = data.qpos.dtype
         target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), mode)
-        bits, qpos, qvel, dist, u = physics(data.bits, target)
+        bits, qpos, qvel, dist, u = physics(data.bits, target, on)
 
         def physics_step(c, obs):
             qp, qv, fd, uu = obs
@@ -284,10 +285,13 @@ def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
         c, _ = jax.lax.scan(physics_step, _tick_carry(state, dtype), (qpos, qvel, dist, u))
         return _end_tick(state, NativeData(bits, qpos[-1], qvel[-1]), c)
 
+    def step(state: HumanoidState, ref, mode):
+        return step_masked(state, ref, mode, jnp.ones((), bool))
+
     info = _info(cfg, "native", threads=threads, engine=f"mujoco {mujoco_version()}",
                  formulation=("Euler + joint damping K_d + K_d·q̇ actuators (native.py)"
                               if cfg.pd_integration == "implicit" else "as MJX"))
-    return _task(cfg, idx, initial_data, step, info)
+    return _task(cfg, idx, initial_data, step, info)._replace(step_masked=step_masked)
 
 
 def mujoco_version() -> str:

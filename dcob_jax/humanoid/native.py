@@ -138,13 +138,15 @@ class Tick:
             self._pool = rollout.Rollout(nthread=self.threads if self.threads > 1 else 0)
             self._data = [mujoco.MjData(self.m) for _ in range(self.threads)]
 
-    def __call__(self, bits, target, out_dtype=np.float32):
+    def __call__(self, bits, target, out_dtype=np.float32, active=None):
         """Advance every world one control tick.
 
         bits (..., 2·nstate) uint32: the FULLPHYSICS state; target (..., 17): the PD targets of
         J0…J16 (already mapped to actuators Ak by the caller's order: entry k drives Ak).
         Returns (bits', qpos (..., S, nq), qvel (..., S, nv), dist (..., S, 4), force (..., S, 17)),
         per physics step after it (qpos, qvel) or from its forward pass (dist, force).
+        ``active`` (..., ) bool: simulate only these worlds; the others keep their state, with
+        their qpos/qvel repeated and zero sensors (placeholders the caller masks).
         """
         lay, s = self.lay, self.substeps
         lead = bits.shape[:-1]
@@ -153,9 +155,19 @@ class Tick:
         ctrl = np.zeros((b, 1, lay.nu))
         ctrl[:, 0, lay.act_pd] = np.asarray(target, np.float64).reshape(b, -1)
         ctrl = np.broadcast_to(ctrl, (b, s, lay.nu))
+        rows = None if active is None else np.flatnonzero(np.asarray(active).reshape(b))
+        if rows is not None and rows.size == b:
+            rows = None
         with self._lock:
             self._ensure()
-            state, sens = self._pool.rollout(self.m, self._data, state0, ctrl, nstep=s)
+            if rows is None:
+                state, sens = self._pool.rollout(self.m, self._data, state0, ctrl, nstep=s)
+            else:
+                state = np.broadcast_to(state0[:, None], (b, s, state0.shape[1])).copy()
+                sens = np.zeros((b, s, self.m.nsensordata))
+                if rows.size:
+                    state[rows], sens[rows] = self._pool.rollout(
+                        self.m, self._data, state0[rows], ctrl[rows], nstep=s)
         qpos = state[..., lay.qpos:lay.qpos + lay.nq]
         qvel = state[..., lay.qvel:lay.qvel + lay.nv]
         out = (to_bits(state[:, -1]).reshape(*lead, 2 * lay.nstate),

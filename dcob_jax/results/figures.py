@@ -210,7 +210,12 @@ def _provenance(info: dict) -> dict:
                 wall_time=dict(init_s=info.get("init_s"), compile_s=info.get("compile_s"),
                                run_s=info.get("run_s"), chunks=info.get("chunks"),
                                resumed_from_chunk=info.get("resumed_from_chunk")),
-                fingerprint=info.get("fingerprint"), complete=info.get("complete"))
+                fingerprint=info.get("fingerprint"), complete=info.get("complete"),
+                parts=[dict(name=pi.get("name"), seeds=pi.get("seeds"), run_s=pi.get("run_s"),
+                            card=(pi.get("environment") or {}).get("device_kind"),
+                            cpu_count=(pi.get("environment") or {}).get("cpu_count"),
+                            threads=pi.get("threads"), complete=pi.get("complete"))
+                       for pi in info.get("merged_from") or []])
 
 
 def paper_report(result: RunResult, task: str, *, min_learners: int | None = None,
@@ -378,13 +383,27 @@ def format_report(report: dict, png: str | None = None) -> str:
               + ", ".join(f"{k} {v}" for k, v in (p.get("versions") or {}).items()
                          if k not in ("device_kind", "devices", "host")),
               f"- wall time: init {_s(wt.get('init_s'))}, compile {_s(wt.get('compile_s'))}, run "
-              f"{_s(wt.get('run_s'))} ({wt.get('chunks')} chunks"
+              f"{_s(wt.get('run_s'))} ("
+              + (f"{wt['chunks']} chunks" if wt.get("chunks") else "parts merged")
               + (f", resumed from chunk {wt['resumed_from_chunk']}" if wt.get("resumed_from_chunk")
                  is not None else "") + ")",
+              *([f"- merged from {len(p['parts'])} parts run side by side (scripts/merge_runs.py;"
+                 f" the run time above is the longest part's): "
+                 + "; ".join(f"{q['name']}: seeds {_seed_text(q['seeds'])}, run {_s(q['run_s'])} on "
+                             f"{q['card']} ({q['threads']} threads of {q['cpu_count']} cores)"
+                             + ("" if q["complete"] else ", partial") for q in p["parts"])]
+                if p.get("parts") else []),
               f"- fingerprint {p.get('fingerprint')}; actions per set: "
               + ", ".join(f"{k} {v}" for k, v in (p.get("num_actions") or {}).items()),
               "- config:", "", "```json", json.dumps(p.get("config"), sort_keys=True), "```"]
     return "\n".join(lines) + "\n"
+
+
+def _seed_text(seeds) -> str:
+    seeds = list(seeds or [])
+    if seeds and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}" if len(seeds) > 1 else str(seeds[0])
+    return ",".join(str(x) for x in seeds)
 
 
 def _s(v) -> str:
