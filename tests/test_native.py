@@ -462,6 +462,13 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     assert merged.info["metadata"]["seeds"] == [0, 1] and merged.info["complete"]
     with np.load(tmp_path / "m" / "crawl_theta.npz") as zm, np.load(tmp_path / "joint" / "crawl_theta.npz") as zj:
         np.testing.assert_array_equal(zm["theta"], zj["theta"])
+    # the replay reads a checkpoint as well (learners mid-run): here the finished run's θ
+    from dcob_jax.results.learners import load_theta
+
+    from_ckpt, final = load_theta(tmp_path / "joint" / "crawl.ckpt.npz"), load_theta(tmp_path / "joint" / "crawl_theta.npz")
+    np.testing.assert_array_equal(from_ckpt.theta, final.theta)
+    assert (from_ckpt.set_names, from_ckpt.task, from_ckpt.bf_sha256) == (final.set_names, final.task, final.bf_sha256)
+    np.testing.assert_array_equal(from_ckpt.n_eps, [3, 3, 3, 3])
     p0 = load_result(str(tmp_path / "p0" / "crawl.npz"))
     with pytest.raises(ValueError, match="seed 1.*in both"):
         merge_results([p0, p0])

@@ -37,7 +37,8 @@ def _parser() -> argparse.ArgumentParser:
                     "<out>/<name>_strip.png, <out>/<name>.gif and <out>/<name>_trajectory.npz; "
                     "one JSON line on stdout says what was run.")
     src = p.add_argument_group("what to replay")
-    src.add_argument("--theta", help="a saved-learner file <stem>_theta.npz")
+    src.add_argument("--theta", help="a saved-learner file <stem>_theta.npz, or a run's "
+                                     "checkpoint <name>.ckpt.npz (its learners mid-run)")
     src.add_argument("--learner", type=int, help="the learner's position in the file")
     src.add_argument("--action-set", help="select the learner by action set (with --seed)")
     src.add_argument("--seed", type=int, help="select the learner by seed (with --action-set)")

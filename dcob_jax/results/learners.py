@@ -164,11 +164,15 @@ _REQUIRED = ("theta", "set_names", "set_index", "seed", "num_actions", "task", "
 
 
 def load_theta(path) -> SavedLearners:
-    """Read a ``_theta.npz`` file written by :func:`save_theta`; every problem is a ValueError
-    naming the file (missing, not an npz, a missing or malformed field)."""
+    """Read a ``_theta.npz`` file written by :func:`save_theta`, or a run's checkpoint
+    ``<name>.ckpt.npz`` (:func:`learners_from_checkpoint`: the learners as they are mid-run);
+    every problem is a ValueError naming the file (missing, not an npz, a missing or malformed
+    field)."""
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ValueError(f"{path}: no such file")
+    if path.endswith(".ckpt.npz"):
+        return learners_from_checkpoint(path)
     try:
         with np.load(path, allow_pickle=False) as z:
             fields = {k: z[k] for k in z.files}
@@ -200,6 +204,39 @@ def load_theta(path) -> SavedLearners:
             raise ValueError(f"{path}: config is not valid JSON ({err})") from None
     return SavedLearners(theta, names, set_index, seed, num_actions, text("task"),
                          text("preset"), text("bf_sha256"), hyper_index, n_eps, config, path)
+
+
+def learners_from_checkpoint(path) -> SavedLearners:
+    """Every learner's θ as a run's checkpoint ``<name>.ckpt.npz`` holds it (written after every
+    chunk, so a learner can be looked at before its run ends: ``n_eps`` says how far it is), with
+    the labels and settings of the results ``<name>.npz`` / ``<name>.json`` beside it."""
+    path = os.fspath(path)
+    base = path[: -len(".ckpt.npz")]
+    for need in (base + ".npz", base + ".json"):
+        if not os.path.isfile(need):
+            raise ValueError(f"{path}: the run's {os.path.basename(need)} beside it is missing")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            theta, n_eps = z[".learner.theta"], z[".learner.n_eps"]
+        with np.load(base + ".npz", allow_pickle=False) as z:
+            labels = {k: z[k] for k in ("set_index", "seed", "hyper_index", "set_names")}
+        with open(base + ".json") as f:
+            meta = json.load(f)["metadata"]
+    except KeyError as err:
+        raise ValueError(f"{path}: not a run checkpoint with its results beside it "
+                         f"(missing {err})") from None
+    except Exception as err:  # zipfile.BadZipFile, OSError, JSONDecodeError
+        raise ValueError(f"{path}: not readable ({type(err).__name__}: {err})") from None
+    cfg = meta.get("config") or {}
+    theta, names, set_index, seed, num_actions, hyper_index, n_eps = _check_learners(
+        theta, [str(x) for x in labels["set_names"]], labels["set_index"], labels["seed"],
+        np.asarray(meta["num_actions"]), str(cfg.get("task", meta.get("task", "?"))),
+        str(cfg.get("preset", "?")), str((meta.get("bf") or {}).get("sha256", "")),
+        labels["hyper_index"], n_eps, path)
+    return SavedLearners(theta, names, set_index, seed, num_actions,
+                         str(cfg.get("task", meta.get("task", "?"))), str(cfg.get("preset", "?")),
+                         str((meta.get("bf") or {}).get("sha256", "")), hyper_index, n_eps,
+                         cfg or None, path)
 
 
 def select_learner(saved: SavedLearners, *, learner: int | None = None,
