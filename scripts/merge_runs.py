@@ -7,7 +7,8 @@
     python scripts/paper_figure.py --result runs/fig8/jump.npz --task jump --out docs/fig8
 
 Each part folder holds ``<task>.npz`` with its ``.json`` (and ``<task>_theta.npz``, merged too
-when every part has one). Parts may be partial (their checkpoints' results): the merged result is
+when every part has one or, for a part still running, its checkpoint ``<task>.ckpt.npz``: the
+learners as they are). Parts may be partial (their checkpoints' results): the merged result is
 then partial too and says so. With the native backend and gathered decisions the merge is exact
 (:mod:`dcob_jax.results.merge`). Every error is one line, exit status 2.
 """
@@ -41,9 +42,13 @@ def main(argv=None) -> int:
                 raise ValueError(f"{d}: no {args.task}.npz (is --task right?)")
             results.append(load_result(path))
         merged = merge_results(results, names=args.parts)
-        thetas = [os.path.join(d, args.task + "_theta.npz") for d in args.parts]
+        # each part's final θ, or (a part still running) its checkpoint's learners as they are
+        thetas = []
+        for d in args.parts:
+            final, ckpt = (os.path.join(d, args.task + s) for s in ("_theta.npz", ".ckpt.npz"))
+            thetas.append(final if os.path.isfile(final) else ckpt if os.path.isfile(ckpt) else None)
         learners = (merge_learners([load_theta(t) for t in thetas])
-                    if all(os.path.isfile(t) for t in thetas) else None)
+                    if all(t is not None for t in thetas) else None)
     except ValueError as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
