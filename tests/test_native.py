@@ -549,3 +549,12 @@ def test_action_plan_flags_come_from_the_specs():
     radial = asets.build_action_sets([asets.RadialSet(4, 5)], basis, np.ones(2),
                                      asets.ActionStatics((0, 1), None, 0.01, "l2", 1))
     assert bool(radial.params.table_direct[0])
+
+
+def test_fingerprint_ignores_the_path_of_a_hashed_file():
+    """A run resumes in another checkout: the basis file is known by its SHA-256, not its path."""
+    from dcob_jax.runner.checkpoint import _semantic
+
+    meta = dict(bf=dict(kind="file", path="/a/b.dat", sha256="00ff"), threads=4, decisions="batched",
+                config=dict(path="kept"))
+    assert _semantic(meta) == dict(bf=dict(kind="file", sha256="00ff"), config=dict(path="kept"))

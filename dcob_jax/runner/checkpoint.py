@@ -37,8 +37,11 @@ def _semantic(meta):
     if isinstance(meta, dict):
         # 'batched' decisions were the only form before the key existed: leaving it out keeps
         # the fingerprints (and the checkpoints) of those runs valid
+        # a file known by its SHA-256 (the basis set) is the same file wherever the checkout
+        # lies: its path would stop a run from resuming in another folder or on another machine
         return {k: _semantic(v) for k, v in meta.items() if k not in NOT_IN_FINGERPRINT
-                and not (k == "decisions" and v == "batched")}
+                and not (k == "decisions" and v == "batched")
+                and not (k == "path" and "sha256" in meta)}
     if isinstance(meta, (list, tuple)):
         return [_semantic(v) for v in meta]
     return meta
