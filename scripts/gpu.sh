@@ -18,8 +18,9 @@
 #                                       e.g. 5-5 6-6 7-7 8-8 9-9, resuming what runs/parts_TASK holds (carry
 #                                       it), stopping after MAX_MINUTES (default 8); the folder comes
 #                                       back as $OUT/parts_TASK.tar.gz (split into 15 MB pieces if
-#                                       larger). BG_BF=1 regenerates both presets' basis sets on the
-#                                       GPU meanwhile (as `bf`, spec size 256 x 20 s); PART_ARGS: more
+#                                       larger). BG_BF=paper (or skyai, or "paper skyai", or 1 for
+#                                       both) regenerates those basis sets on the GPU meanwhile (as
+#                                       `bf`, spec size 256 x 20 s, about 8 min alone); PART_ARGS: more
 #                                       dcob-humanoid flags (e.g. --episodes 3 for a trial)
 #   bash scripts/gpu.sh physics         the physics study (issue 13): MJX at 2048 worlds (all pairs vs
 #                                       explicit pairs, 0.2/0.5/1 ms, Newton 10/10 vs 4/4); native MuJoCo
@@ -112,7 +113,8 @@ parts)
   dir=runs/parts_$task
   mkdir -p "$dir"
   if [ -n "${BG_BF:-}" ]; then
-    for p in paper skyai; do
+    bf_presets=$BG_BF; [ "$bf_presets" = 1 ] && bf_presets="paper skyai"
+    for p in $bf_presets; do
       mkdir -p "/tmp/bf_$p"
       XLA_PYTHON_CLIENT_MEM_FRACTION=0.45 timeout ${T_BF:-570} "${NGNET_EM[@]}" --preset $p --seed 0 \
         --episodes 256 --seconds 20 --units 200 --no-plots --out "/tmp/bf_$p" > "/tmp/bf_$p/log.txt" 2>&1 &
@@ -129,7 +131,7 @@ parts)
   s "parts done"
   for seeds in "$@"; do echo "seeds $seeds:"; tr '\r' '\n' < "$dir/s$seeds/log.txt" | grep -v "Failed to import" | grep -E "^\[|chunk|error|stopped" | tail -3 | cut -c1-240; done
   if [ -n "${BG_BF:-}" ]; then
-    for p in paper skyai; do grep -v iteration "/tmp/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" -C /tmp "bf_$p"; done
+    for p in $bf_presets; do grep -v iteration "/tmp/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" -C /tmp "bf_$p"; done
   fi
   tar czf "/tmp/parts_$task.tar.gz" "$dir"
   if [ "$(stat -c %s "/tmp/parts_$task.tar.gz")" -gt 15000000 ]; then
