@@ -303,3 +303,25 @@ def test_load_ngnet_names_the_file_for_a_folder_binary_or_missing(tmp_path):
         load_ngnet(npz)
     with pytest.raises(ValueError, match=r"^bf_file: cannot read .*nothing\.dat"):
         load_ngnet(tmp_path / "nothing.dat")
+
+
+def test_compare_bf_marks_the_shipped_sets_failed_checks(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "compare_bf", DATA.parents[1] / "scripts" / "compare_bf.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    src = DATA / "humanoid_bf_paper.json"
+    good = json.loads(src.read_text())
+    good["val_log_lik_per_sample"] = good["train_log_lik_per_sample"] * 0.97
+    good["checks"].update(silent_units=2, silent_fraction=2 / 202)
+    (tmp_path / "good.json").write_text(json.dumps(good))
+    out = tmp_path / "t.md"
+    assert mod.main([str(src), str(tmp_path / "good.json"), "--names", "8 s", "x", "--out", str(out)]) == 0
+    rows = {r.split(" | ")[0].lstrip("| "): r for r in out.read_text().splitlines()}
+    gap = rows["held-out vs training log-lik / sample (≤ 5 %)"]
+    assert "32.98 vs 42.74 (-23 %) **fails**" in gap and "(-3 %) pass" in gap
+    assert "44 of 202 (22 %) **fails**" in rows["silent units (< 5 %)"]
+    assert "2 of 202 (1 %) pass" in rows["silent units (< 5 %)"]
+    assert rows["units (190–220)"].count("pass") == 2
