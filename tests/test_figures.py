@@ -189,6 +189,29 @@ def test_episodes_to_90_percent_is_undefined_when_dcob_did_not_improve():
     assert "Not defined: DCOB did not measurably improve" in figures.format_report(report)
 
 
+def test_late_gain_by_hand_and_on_settled_and_rising_curves():
+    # noiseless, 1 000 episodes: DCOB learner 0 flat at −4, learner 1 steps from −4 to −2 at
+    # episode 750 (gain = 250·2/500 = 1.0), so DCOB's gain is 0.5 ± t(1)·sd/√2 with sd = √0.5:
+    # 0.5 ± 6.353
+    e = 1000
+    res = synth(dict(DCOB=(0, 0, 1)), e, seeds=2, noise=0.0, offset=0.0)
+    step = np.where(np.arange(e) < 750, -4.0, -2.0)
+    res = res._replace(returns=np.stack([np.full(e, -4.0), step]))
+    g = figures.paper_report(res, "jump", n_boot=10)["late_gain"]
+    assert g["episodes"] == [[1, 500], [501, 1000]]
+    v = g["sets"]["DCOB"]
+    assert v["mean"] == pytest.approx(0.5) and v["n"] == 2
+    assert v["ci95"] == pytest.approx(12.706 * math.sqrt(0.5) / math.sqrt(2), rel=1e-3) and not v["improving"]
+    # a set still rising at the end (tau 2 000 of 5 000) against one settled long before (tau 30)
+    r = figures.paper_report(synth(dict(DCOB=(-4, 20, 2000), GRID3=(-4, 5, 30)), 5000, noise=0.3),
+                             "jump", n_boot=10)
+    assert r["late_gain"]["sets"]["DCOB"]["improving"] and not r["late_gain"]["sets"]["GRID3"]["improving"]
+    md = figures.format_report(r)
+    assert "## Still improving at the end?" in md and "| DCOB | 10 |" in md
+    # fewer than 1 000 completed episodes: no gain
+    assert figures.paper_report(synth(dict(DCOB=(0, 0, 1)), 999), "jump", n_boot=10)["late_gain"]["sets"] == {}
+
+
 def test_navigation_fig4_dcob_learns_faster_than_every_radial_set():
     report = figures.paper_report(load_result(str(FIG4)), "navigation", n_boot=200)
     assert verdicts(report) == {"navigation-1": "holds"}

@@ -28,6 +28,9 @@ Definitions (also written into every report, :data:`DEFINITIONS`):
   by the windows 1–100 and 1–500 (a higher early mean return is faster learning) and by episodes
   to 90 % where both sets reach the target; final performance by the last-100 window (the last
   500 is shown beside it).
+* **Still improving at the end**: per learner, its mean over the last 500 completed episodes
+  minus its mean over the 500 before them; mean over learners ± 95 % CI. A CI wholly above 0
+  says the set's curve had not settled when the run stopped (its final level is a lower bound).
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ MA_WINDOW = 10  # the moving average of the episodes-to-90 % test
 START_EPISODES = 10  # DCOB's start level: its mean over episodes 1 … 10
 FRACTION = 0.9
 FINAL_WINDOW = 100
+GAIN_WINDOW = 500  # the late gain: last 500 minus the 500 before
 N_BOOT = 1000
 
 
@@ -56,6 +60,9 @@ DEFINITIONS = {
                          "completed it (index < completed)",
     "completed_part": "episodes 1..N that every included learner of every action set has "
                       "completed; N < planned episodes marks a partial run",
+    "late_gain": "per learner, mean over the last 500 completed episodes minus mean over the 500 "
+                 "before them; mean over learners ± t_0.975 sd/sqrt(n); CI wholly above 0 = still "
+                 "improving when the run stopped",
     "windows": "episodes 1-100, 1-500, last 100, last 500 of the completed part, each only where "
                "it exists; mean over learners of the learner's window mean ± t_0.975 sd/sqrt(n)",
     "final_level": "F = DCOB's mean return over its last 100 completed episodes",
@@ -190,6 +197,24 @@ def _windows(n_done: int) -> tuple[list, list]:
     return early, late
 
 
+def _late_gain(res: RunResult, names, set_idx, div, n_done: int) -> dict:
+    """Per action set: the last 500 completed episodes' mean minus the 500 before (module
+    docstring), mean ± CI over the set's included learners; {} if fewer than 1 000 episodes."""
+    k = GAIN_WINDOW
+    if n_done < 2 * k:
+        return {}
+    out = {}
+    for i, name in enumerate(names):
+        x = res.returns[(set_idx == i) & ~div, :n_done]
+        if not x.shape[0]:
+            continue
+        d = x[:, n_done - k:].mean(axis=1) - x[:, n_done - 2 * k:n_done - k].mean(axis=1)
+        hw = float(t975(d.size - 1) * d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else None
+        out[name] = dict(mean=float(d.mean()), ci95=hw, n=int(d.size),
+                         improving=bool(hw is not None and d.mean() - hw > 0))
+    return out
+
+
 def _diverged(result: RunResult) -> list[dict]:
     names = result.labels["set_names"]
     out = []
@@ -291,6 +316,9 @@ def paper_report(result: RunResult, task: str, *, min_learners: int | None = Non
         diverged=_diverged(res), early_windows=[w[0] for w in early],
         late_windows=[w[0] for w in late], final_window=final_label, final_window_500=final_500,
         windows=windows, level=level, episodes_to_90=t90, min_learners=min_learners,
+        late_gain=dict(episodes=[[n_done - 2 * GAIN_WINDOW + 1, n_done - GAIN_WINDOW],
+                                 [n_done - GAIN_WINDOW + 1, n_done]],
+                       sets=_late_gain(res, names, set_idx, div, n_done)),
         definitions=DEFINITIONS, provenance=_provenance(result.info))
     report["claims"] = [judge(c, report) for c in CLAIMS[task]]
     return report
@@ -362,6 +390,15 @@ def format_report(report: dict, png: str | None = None) -> str:
                      f"column.")
     else:
         lines.append(f"Not defined: {lv['reason']}.")
+    g = r.get("late_gain") or {}
+    if g.get("sets"):
+        (a0, a1), (b0, b1) = g["episodes"]
+        lines += ["", "## Still improving at the end?", "",
+                  f"Per learner, mean return over episodes {b0}-{b1} minus over episodes {a0}-{a1}; "
+                  "mean over learners ± 95 % CI. Wholly above 0: the curve had not settled.", "",
+                  "| action set | n | gain | still improving |", "|---|---|---|---|"]
+        for name, v in g["sets"].items():
+            lines.append(f"| {name} | {v['n']} | {_cell(v)} | {'yes' if v['improving'] else 'no'} |")
     lines += ["", "## The paper's claims", "",
               "| claim (paper) | test | verdict |", "|---|---|---|"]
     for c in r["claims"]:
