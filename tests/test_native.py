@@ -475,6 +475,15 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     other = p0._replace(info=dict(p0.info, metadata=dict(p0.info["metadata"], episodes=4)))
     with pytest.raises(ValueError, match="metadata.episodes differs"):
         merge_results([load_result(str(tmp_path / "p1" / "crawl.npz")), other])
+    # parts run in different checkouts: the basis file's path differs, its SHA-256 decides
+    p1 = load_result(str(tmp_path / "p1" / "crawl.npz"))
+
+    def with_bf(r, path, sha):
+        return r._replace(info=dict(r.info, metadata=dict(
+            r.info["metadata"], bf=dict(kind="file", path=path, sha256=sha))))
+    assert merge_results([with_bf(p1, "/a/bf.dat", "00ff"), with_bf(p0, "/b/bf.dat", "00ff")]).returns.shape[0] == 4
+    with pytest.raises(ValueError, match="metadata.bf.sha256 differs"):
+        merge_results([with_bf(p1, "/a/bf.dat", "00ff"), with_bf(p0, "/a/bf.dat", "11ee")])
     bad = subprocess.run([sys.executable, script, "--task", "jump", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0")], capture_output=True, text=True)
     assert bad.returncode == 2 and "no jump.npz" in bad.stderr
@@ -553,8 +562,12 @@ def test_action_plan_flags_come_from_the_specs():
 
 def test_fingerprint_ignores_the_path_of_a_hashed_file():
     """A run resumes in another checkout: the basis file is known by its SHA-256, not its path."""
+    from dcob_jax.results.io import semantic_metadata
     from dcob_jax.runner.checkpoint import _semantic
 
     meta = dict(bf=dict(kind="file", path="/a/b.dat", sha256="00ff"), threads=4, decisions="batched",
                 config=dict(path="kept"))
     assert _semantic(meta) == dict(bf=dict(kind="file", sha256="00ff"), config=dict(path="kept"))
+    assert _semantic(dict(meta, decisions="gathered"))["decisions"] == "gathered"
+    assert semantic_metadata(meta, ("threads",)) == dict(
+        bf=dict(kind="file", sha256="00ff"), decisions="batched", config=dict(path="kept"))

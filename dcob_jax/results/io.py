@@ -71,6 +71,18 @@ def atomic_json(path: str, obj: dict) -> None:
     os.replace(tmp, path)
 
 
+def semantic_metadata(meta, drop=()):
+    """``meta`` without what cannot change a number: the keys in ``drop`` (at any depth) and the
+    path of a file known by its SHA-256 (the basis set is the same file wherever the checkout
+    lies). The run's fingerprint and the merge of a figure's parts compare this."""
+    if isinstance(meta, dict):
+        return {k: semantic_metadata(v, drop) for k, v in meta.items() if k not in drop
+                and not (k == "path" and "sha256" in meta)}
+    if isinstance(meta, (list, tuple)):
+        return [semantic_metadata(v, drop) for v in meta]
+    return meta
+
+
 def json_default(o):
     if isinstance(o, (np.integer,)):
         return int(o)

@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dcob_jax.results.io import RunResult
+from dcob_jax.results.io import RunResult, semantic_metadata
 from dcob_jax.results.learners import SavedLearners
 
 # metadata fields that may differ between the parts of one experiment
@@ -28,7 +28,9 @@ PART_FIELDS = ("seeds", "worlds", "threads")
 
 
 def _comparable(meta: dict) -> dict:
-    return {k: v for k, v in meta.items() if k not in PART_FIELDS}
+    # the basis file's path may differ (parts run in different checkouts or machines): its
+    # SHA-256 is compared instead
+    return semantic_metadata({k: v for k, v in meta.items() if k not in PART_FIELDS})
 
 
 def _first_difference(a, b, path="metadata"):

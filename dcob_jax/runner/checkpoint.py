@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcob_jax.results.io import atomic_savez, json_default
+from dcob_jax.results.io import atomic_savez, json_default, semantic_metadata
 from dcob_jax.runner.experiment import Experiment
 
 RESTART_HINT = "remove it, or start over: --no-resume (command line), resume=False (runner.run)"
@@ -34,17 +34,11 @@ NOT_IN_FINGERPRINT = ("threads",)
 
 
 def _semantic(meta):
-    if isinstance(meta, dict):
-        # 'batched' decisions were the only form before the key existed: leaving it out keeps
-        # the fingerprints (and the checkpoints) of those runs valid
-        # a file known by its SHA-256 (the basis set) is the same file wherever the checkout
-        # lies: its path would stop a run from resuming in another folder or on another machine
-        return {k: _semantic(v) for k, v in meta.items() if k not in NOT_IN_FINGERPRINT
-                and not (k == "decisions" and v == "batched")
-                and not (k == "path" and "sha256" in meta)}
-    if isinstance(meta, (list, tuple)):
-        return [_semantic(v) for v in meta]
-    return meta
+    # 'batched' decisions were the only form before the key existed: leaving it out keeps the
+    # fingerprints (and the checkpoints) of those runs valid
+    if isinstance(meta, dict) and meta.get("decisions") == "batched":
+        meta = {k: v for k, v in meta.items() if k != "decisions"}
+    return semantic_metadata(meta, NOT_IN_FINGERPRINT)
 
 
 def state_arrays(state) -> dict:
