@@ -197,6 +197,11 @@ def _windows(n_done: int) -> tuple[list, list]:
     return early, late
 
 
+def _half_width(d: np.ndarray) -> float | None:
+    """95 % CI half-width of the mean of ``d`` (one value per learner); None for one learner."""
+    return float(t975(d.size - 1) * d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else None
+
+
 def _late_gain(res: RunResult, names, set_idx, div, n_done: int) -> dict:
     """Per action set: the last 500 completed episodes' mean minus the 500 before (module
     docstring), mean ± CI over the set's included learners; {} if fewer than 1 000 episodes."""
@@ -209,7 +214,7 @@ def _late_gain(res: RunResult, names, set_idx, div, n_done: int) -> dict:
         if not x.shape[0]:
             continue
         d = x[:, n_done - k:].mean(axis=1) - x[:, n_done - 2 * k:n_done - k].mean(axis=1)
-        hw = float(t975(d.size - 1) * d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else None
+        hw = _half_width(d)
         out[name] = dict(mean=float(d.mean()), ci95=hw, n=int(d.size),
                          improving=bool(hw is not None and d.mean() - hw > 0))
     return out
@@ -285,7 +290,7 @@ def paper_report(result: RunResult, task: str, *, min_learners: int | None = Non
         final_i = x[:, n_done - FINAL_WINDOW:].mean(axis=1)
         s, f = float(start_i.mean()), float(final_i.mean())
         d = final_i - start_i
-        hw = float(t975(d.size - 1) * d.std(ddof=1) / math.sqrt(d.size)) if d.size > 1 else None
+        hw = _half_width(d)
         target = s + FRACTION * (f - s)
         level.update(start=s, final=f, target=target, direction=int(np.sign(f - s)),
                      improvement=dict(mean=float(d.mean()), ci95=hw, n=int(d.size)))
