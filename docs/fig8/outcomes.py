@@ -47,6 +47,9 @@ def main(argv=None) -> int:
     ap.add_argument("result", nargs="?", default="docs/fig8/jump.npz")
     ap.add_argument("--last", type=int, default=500, help="episodes at the end to count (default 500)")
     a = ap.parse_args(argv)
+    n_done = int(np.min(load_result(a.result).completed))
+    if not 1 <= a.last <= n_done:
+        ap.error(f"--last: {a.last} is not in 1..{n_done} (the episodes every learner completed)")
     names, n, out = outcome_shares(a.result, a.last)
     print(f"# How the jump episodes end: episodes {n - a.last + 1}-{n} of `{a.result}`\n")
     print("Share of each learner's episodes, mean over learners ± 95 % CI "
