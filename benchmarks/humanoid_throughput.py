@@ -134,7 +134,8 @@ def inflight(args):
             emit(dict(bench="humanoid_inflight", episodes_in_flight=e, decision_form=form,
                       skipped="time bound"), args.out)
             continue
-        exp = humanoid_experiment(cfg, seeds=args.seeds, episodes=args.episodes,
+        budget = 2000 if args.episodes is None else args.episodes  # the crawl's own budget
+        exp = humanoid_experiment(cfg, seeds=args.seeds, episodes=budget,
                                   episodes_in_flight=e, bf=args.bf, backend=args.backend,
                                   threads=args.threads, decisions=form)
         keys, h, a = exp.device_inputs()
@@ -154,6 +155,7 @@ def inflight(args):
         steps = w * e * ticks * cfg.substeps
         done = int(np.asarray(st.learner.n_eps).sum()) - n0
         decisions = _decisions(st) - d0
+        finished = int((np.asarray(st.learner.n_eps) >= budget).sum())
         emit(dict(bench="humanoid_inflight", engine=args.backend, threads=args.threads,
                   physics_dt=cfg.physics_dt, self_collision=cfg.self_collision,
                   solver_iterations=cfg.solver_iterations,
@@ -169,6 +171,9 @@ def inflight(args):
                   decisions=decisions, decisions_per_s=decisions / run_s,
                   state_bytes_per_learner=state_bytes // w, gpu_memory=_gpu_memory(),
                   diverged=int(np.asarray(st.learner.diverged).sum()),
+                  # a learner that used up its budget idles for the rest of the window, and the
+                  # rates above undercount: with the default budget (the crawl's 2000) none does
+                  episodes=budget, finished_learners=finished,
                   wall_s=time.perf_counter() - t_start), args.out)
 
 
@@ -293,7 +298,8 @@ def main():
     p.add_argument("--ticks", type=int, default=40)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--bf", default=None, help="BF file for the pipeline runs (scaling)")
-    p.add_argument("--episodes", type=int, default=16)
+    p.add_argument("--episodes", type=int, default=None,
+                   help="episodes per learner (default: inflight 2000, the crawl's; else 16)")
     p.add_argument("--seconds", type=float, default=4.0)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--e", default="1,8,32,64", help="episodes in flight per learner (inflight, memory)")
@@ -312,6 +318,8 @@ def main():
     selected_knobs(args.variants)  # a misspelt tag fails here, before any compile
     if args.what in ("inflight", "memory"):
         [int(x) for x in args.e.split(",")]  # a malformed --e fails before any compile
+    if args.episodes is None and args.what != "inflight":
+        args.episodes = 16
     dict(scaling=scaling, knobs=knobs, drift=drift, inflight=inflight, memory=memory)[args.what](args)
 
 

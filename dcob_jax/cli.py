@@ -29,7 +29,8 @@ from dcob_jax.cli_common import (UsageError, _devices, _file_stem, _Formatter, _
 # library parameter names -> the flag a user typed
 _FLAGS = {"seeds": "--seeds", "episodes": "--episodes", "preset": "--preset", "task": "--task",
           "action_sets": "--action-sets", "bf": "--bf", "bf_file": "--bf", "devices": "--devices",
-          "slots_per_chunk": "--slots-per-chunk", "smooth": "--smooth"}
+          "slots_per_chunk": "--slots-per-chunk", "smooth": "--smooth", "init_from": "--init-from",
+          "max_chunks": "--max-chunks"}
 
 
 def _flag_message(msg: str, overrides: dict) -> str:
@@ -224,7 +225,7 @@ def _humanoid_parser() -> argparse.ArgumentParser:
     p.add_argument("--devices", type=_devices, default=None, metavar="all",
                    help="'all': shard the worlds over every local device (default: one device)")
     p.add_argument("--backend", default="mjx", choices=("mjx", "native"),
-                   help="physics engine: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
+                   help="physics: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
     p.add_argument("--threads", type=_int_at_least(1), default=None, metavar="N",
                    help="native backend: CPU threads for the physics (default: all cores)")
     p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
@@ -235,11 +236,40 @@ def _humanoid_parser() -> argparse.ArgumentParser:
                    help="gathered (fast on CPU cores), batched (GPU) or auto (by device)")
     p.add_argument("--max-minutes", type=float, default=None, metavar="M",
                    help="stop (resumably) after the chunk that passes M minutes of running")
+    p.add_argument("--max-chunks", type=_int_at_least(1), default=None, metavar="N",
+                   help="stop (resumably) once N chunks are done in all")
+    p.add_argument("--init-from", nargs="+", default=None, metavar="DIR",
+                   help="start from other runs' checkpoints (their --out) holding these seeds")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
     p.add_argument("--smooth", type=_int_at_least(1), default=20, metavar="N",
                    help="moving average (episodes) in the plot; 1: none")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
+
+
+def _init_from_parts(args, out: str) -> list | None:
+    """``--init-from``, checked before anything is built: [(checkpoint, seeds)] of the parts, or
+    None when there are none or the run resumes its own checkpoint (which then holds
+    everything, including where its learners came from)."""
+    if not args.init_from:
+        return None
+    if not args.no_resume and os.path.exists(os.path.join(out, args.task + ".ckpt.npz")):
+        print(f"[{args.task}] --init-from ignored: {out} has its own checkpoint, resuming it",
+              file=sys.stderr, flush=True)
+        return None
+    parts = []
+    for d in args.init_from:
+        ckpt, meta = (os.path.join(d, args.task + ext) for ext in (".ckpt.npz", ".json"))
+        if not (os.path.isfile(ckpt) and os.path.isfile(meta)):
+            raise UsageError(f"--init-from: {d!r} holds no {args.task}.ckpt.npz and "
+                             f"{args.task}.json (expected the --out folder of a {args.task} run)")
+        try:
+            with open(meta) as f:
+                seeds = json.load(f)["metadata"]["seeds"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise UsageError(f"--init-from: {meta} names no seeds (not a run's metadata)") from None
+        parts.append((ckpt, seeds))
+    return parts
 
 
 def _humanoid(args) -> int:
@@ -263,18 +293,22 @@ def _humanoid(args) -> int:
         raise UsageError(_flag_message(e, overrides)) from None
     out = args.out or os.path.join("runs", args.task)
     check_out_dir(out)
+    part_seeds = _init_from_parts(args, out)
     _enable_compilation_cache()
     from dcob_jax.experiments import humanoid_experiment, resolve_decisions
     from dcob_jax.plots import plot_learning_curves
     from dcob_jax.results import summarise
 
     decisions = resolve_decisions(args.decisions)
+    def build(seeds):
+        return humanoid_experiment(cfg, action_sets=names, seeds=seeds, episodes=args.episodes,
+                                   bf=args.bf, backend=args.backend, threads=threads,
+                                   decisions=decisions, episodes_in_flight=args.episodes_in_flight)
+
     try:
         with quiet_warp():
-            exp = humanoid_experiment(cfg, action_sets=names, seeds=args.seeds,
-                                      episodes=args.episodes, bf=args.bf, backend=args.backend,
-                                      threads=threads, decisions=decisions,
-                                      episodes_in_flight=args.episodes_in_flight)
+            exp = build(args.seeds)
+            parts = part_seeds and [(ckpt, build(seeds)) for ckpt, seeds in part_seeds]
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     t0 = time.perf_counter()
@@ -285,11 +319,12 @@ def _humanoid(args) -> int:
           file=sys.stderr, flush=True)
     res = _run(exp, args, out, args.task, overrides, devices=args.devices, save_theta=True,
                max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
+               max_chunks=args.max_chunks, init_from=parts,
                on_chunk=None if args.quiet else
                (lambda r: print("\n" + r.line(), file=sys.stderr, flush=True)))
     wall = time.perf_counter() - t0
     if not res.info.get("complete", True):
-        print(f"stopped after --max-minutes with {int(res.completed.sum())} episodes complete; "
+        print(f"stopped after --max-minutes or --max-chunks with {int(res.completed.sum())} episodes complete; "
               f"run the same command again to continue", file=sys.stderr)
     rows = summarise(res)
     png = plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,

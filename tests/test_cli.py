@@ -169,6 +169,7 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--threads", "0"], "--threads: got 0"),
     (["--backend", "warp"], "--backend"),
     (["--max-minutes", "0"], "--max-minutes: got 0"),
+    (["--max-chunks", "0"], "--max-chunks: got 0"),
     (["--seeds", "9-3"], "--seeds: got '9-3': range '9-3' is empty"),
     (["--seeds", "1,2,1"], "--seeds: got '1,2,1': a seed appears twice"),
     (["--seeds", "a-b"], "--seeds: got 'a-b'; expected a count"),
@@ -197,6 +198,7 @@ HUMANOID_BAD_INPUT = [
     (["--bf", "/no/such.dat"], "--bf: '/no/such.dat' is not an existing file; expected an NGnet .dat file"),
     (["--out", "{file}"], "--out: '{file}' is a file"),
     (["--out", "{file}/sub"], "cannot be a folder"),
+    (["--init-from", "{tmp}"], "--init-from: '{tmp}' holds no crawl.ckpt.npz and crawl.json"),
 ]
 
 

@@ -8,8 +8,10 @@ MJX rollout each (about a minute apiece on a small CPU): marked ``mjx``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import os
+import shutil
 
 import jax
 import jax.numpy as jnp
@@ -487,6 +489,53 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     bad = subprocess.run([sys.executable, script, "--task", "jump", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0")], capture_output=True, text=True)
     assert bad.returncode == 2 and "no jump.npz" in bad.stderr
+
+
+def test_parts_rejoined_continue_as_the_joint_run(tmp_path):
+    """Seed parts stopped after the same chunk and re-partitioned (--init-from: two one-seed
+    parts become one two-seed run, a two-seed part feeds a one-seed run) continue exactly: the
+    results equal the uninterrupted joint run, bit for bit; the join is named in the metadata
+    and survives a resume; parts at different chunks, a learner missing or given twice, and a
+    part of other settings are refused, naming what is wrong."""
+    from dcob_jax import runner
+
+    kw = dict(sets=("DCOB",), episodes=4, time_limit_s=0.2, batch_axis=True, decisions="gathered",
+              steps_per_slot=1)  # a slot is a tick: 4 episodes of 40 ticks, four chunks of 40
+    run = functools.partial(runner.run, name="crawl", slots_per_chunk=40, progress=False)
+    exps = {s: _native_experiment(seeds=list(s), **kw) for s in ((0,), (1,), (0, 1))}
+    joint = run(exps[0, 1])
+    parts = {s: str(tmp_path / f"p{s[0]}") for s in ((0,), (1,))}
+    for s, d in parts.items():
+        run(exps[s], out_dir=d, max_chunks=2)
+    ck = {s: (os.path.join(d, "crawl.ckpt.npz"), exps[s]) for s, d in parts.items()}
+    joined = run(exps[0, 1], out_dir=str(tmp_path / "j"), init_from=[ck[1,], ck[0,]], max_chunks=3)
+    assert not joined.info["complete"] and joined.info["resumed_from_chunk"] == 2
+    assert [j["seeds"] for j in joined.info["joined_from"]] == [[1], [0]]
+    mid = str(tmp_path / "mid.ckpt.npz")
+    shutil.copy(tmp_path / "j" / "crawl.ckpt.npz", mid)
+    # resumed from its own checkpoint: init_from is ignored, the join is still reported
+    joined = run(exps[0, 1], out_dir=str(tmp_path / "j"), init_from=[("nowhere", exps[0,])])
+    assert joined.info["complete"] and len(joined.info["joined_from"]) == 2
+    for f in ("returns", "ep_len", "ep_actions", "ep_end", "completed"):
+        np.testing.assert_array_equal(getattr(joined, f), getattr(joint, f), err_msg=f)
+    # the other way: seed 1 alone, taken out of the joined two-seed run's checkpoint at chunk 3
+    whole = (mid, exps[0, 1])
+    alone = run(exps[1,], init_from=[whole])
+    assert alone.info["complete"] and alone.info["resumed_from_chunk"] == 3
+    np.testing.assert_array_equal(alone.returns, joint.returns[[1]])
+    # refusals
+    run(exps[1,], out_dir=parts[1,], max_chunks=3)  # seed 1 now one chunk ahead
+    with pytest.raises(ValueError, match="different chunks.*--max-chunks"):
+        run(exps[0, 1], init_from=[ck[0,], ck[1,]])
+    with pytest.raises(ValueError, match="DCOB seed 1 in none of the parts"):
+        run(exps[0, 1], init_from=[ck[0,]])
+    with pytest.raises(ValueError, match="DCOB seed 0 is in both"):
+        run(exps[0, 1], init_from=[ck[0,], whole])
+    other = _native_experiment(seeds=[0], **dict(kw, episodes=5))
+    with pytest.raises(ValueError, match="metadata.episodes differs"):
+        run(exps[0, 1], init_from=[ck[0,], (ck[1,][0], other)])
+    with pytest.raises(ValueError, match="not written by a run of these settings"):
+        run(exps[0, 1], init_from=[(ck[1,][0], exps[0,]), ck[1,]])
 
 
 def test_skipping_idle_physics_changes_nothing():

@@ -27,18 +27,19 @@ from dcob_jax.results.learners import SavedLearners
 PART_FIELDS = ("seeds", "worlds", "threads")
 
 
-def _comparable(meta: dict) -> dict:
+def comparable_metadata(meta: dict) -> dict:
     # the basis file's path may differ (parts run in different checkouts or machines): its
     # SHA-256 is compared instead
     return semantic_metadata({k: v for k, v in meta.items() if k not in PART_FIELDS})
 
 
-def _first_difference(a, b, path="metadata"):
+def first_difference(a, b, path="metadata"):
+    """The first path (``metadata.a.b[2]``) at which two JSON-like trees differ, or None."""
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
             if k not in a or k not in b:
                 return f"{path}.{k}"
-            d = _first_difference(a[k], b[k], f"{path}.{k}")
+            d = first_difference(a[k], b[k], f"{path}.{k}")
             if d:
                 return d
         return None
@@ -46,7 +47,7 @@ def _first_difference(a, b, path="metadata"):
         if len(a) != len(b):
             return path
         for i, (u, v) in enumerate(zip(a, b)):
-            d = _first_difference(u, v, f"{path}[{i}]")
+            d = first_difference(u, v, f"{path}[{i}]")
             if d:
                 return d
         return None
@@ -74,7 +75,7 @@ def merge_results(parts: Sequence[RunResult], names: Sequence[str] | None = None
         meta = p.info.get("metadata")
         if meta is None:
             raise ValueError(f"merge: {name} has no metadata (its .json beside the .npz is missing)")
-        diff = _first_difference(_comparable(meta0), _comparable(meta))
+        diff = first_difference(comparable_metadata(meta0), comparable_metadata(meta))
         if diff:
             raise ValueError(f"merge: {name} is not a part of the same experiment as {names[0]}: "
                              f"{diff} differs")

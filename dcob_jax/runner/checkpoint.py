@@ -63,17 +63,21 @@ def state_from_arrays(arrays, template, path: str):
 
 
 def save_checkpoint(path: str, full, *, fp: str, chunks: int, run_s: float, positions, is_pad,
-                    batch_history) -> None:
+                    batch_history, joined_from=None) -> None:
+    """``joined_from``: where a run started from other runs' checkpoints took its learners
+    (:mod:`dcob_jax.runner.repartition`), kept so every later call still reports it."""
     arrays = state_arrays(full)
     arrays.update(__fingerprint__=np.asarray(fp), __chunks__=np.asarray(chunks),
                   __run_s__=np.asarray(run_s), __positions__=positions, __is_pad__=is_pad,
                   __batch_history__=np.asarray(json.dumps(batch_history)))
+    if joined_from:
+        arrays["__joined_from__"] = np.asarray(json.dumps(joined_from, default=json_default))
     atomic_savez(path, arrays)
 
 
 def load_checkpoint(path: str, template, fp: str) -> dict:
     """The checkpoint at ``path`` as a dict (state, chunks, run_s, positions, is_pad,
-    batch_history); ValueError with a one-line message if it is another run's or unreadable."""
+    batch_history, joined_from); ValueError with a one-line message if it is another run's or unreadable."""
     try:
         z = np.load(path, allow_pickle=False)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as ex:
@@ -90,6 +94,7 @@ def load_checkpoint(path: str, template, fp: str) -> dict:
             raise ValueError(f"resume: {path} is not a readable checkpoint (truncated or corrupt: "
                              f"{type(ex).__name__}); {RESTART_HINT}") from None
     history = json.loads(str(arrays["__batch_history__"])) if "__batch_history__" in arrays else []
+    joined = json.loads(str(arrays["__joined_from__"])) if "__joined_from__" in arrays else None
     return dict(state=state_from_arrays(arrays, template, path), chunks=int(arrays["__chunks__"]),
                 run_s=float(arrays["__run_s__"]), positions=np.array(arrays["__positions__"]),
-                is_pad=np.array(arrays["__is_pad__"]), batch_history=history)
+                is_pad=np.array(arrays["__is_pad__"]), batch_history=history, joined_from=joined)

@@ -186,7 +186,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         min_batch: int = 16, batch_multiple: int = 1, devices=None,
         checkpoint: bool = True, max_seconds: float | None = None,
         on_chunk: Callable[[ChunkReport], None] | None = None,
-        save_theta: bool = False) -> RunResult:
+        save_theta: bool = False, init_from=None) -> RunResult:
     """Run an experiment in compiled chunks until every world has completed its episodes.
 
     With ``out_dir``: ``<name>.npz`` (per-world, per-episode arrays) and ``<name>.json``
@@ -223,6 +223,12 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     at the end (the format of :func:`dcob_jax.results.learners.save_theta`, read by the replay
     command).
 
+    ``init_from``: ``[(checkpoint path, that run's Experiment), …]`` of other runs of the same
+    settings that hold this run's learners (a figure's seed parts, re-partitioned); a run that
+    has no checkpoint of its own to resume starts from theirs, at their common chunk, and
+    continues exactly (:func:`dcob_jax.runner.repartition.state_from_parts`; ``info['joined_from']``
+    names them). A run that has its own checkpoint resumes it and ignores ``init_from``.
+
     Ctrl-C (KeyboardInterrupt) saves the last complete chunk (if not yet written) and raises
     :class:`RunInterrupted`, whose message is the one line telling how to resume.
     """
@@ -254,11 +260,19 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     is_pad = np.arange(w.size + n_pad) >= w.size
     chunks_done, resumed_from, prior_run_s = 0, None, 0.0
     history = []  # [batch size, chunks] as the batch shrinks, over every call of this run
+    joined = None  # where the learners came from, if this run started from other runs' parts
     if paths and resume and os.path.exists(paths["ckpt"]):
         ck = load_checkpoint(paths["ckpt"], full, fp)
         chunks_done, prior_run_s, history = ck["chunks"], ck["run_s"], ck["batch_history"]
         positions, is_pad = ck["positions"], ck["is_pad"]
         full = jax.tree.map(np.array, jax.device_get(ck["state"]))
+        resumed_from, joined = chunks_done, ck["joined_from"]
+    elif init_from:
+        from dcob_jax.runner.repartition import state_from_parts
+
+        j = state_from_parts(exp, init_from, slots_per_chunk)
+        full = jax.tree.map(np.array, j["state"])
+        chunks_done, prior_run_s, joined = j["chunks"], j["run_s"], j["joined_from"]
         resumed_from = chunks_done
     init_s = time.perf_counter() - t0
 
@@ -289,6 +303,8 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     info = dict(metadata=exp.metadata, environment=environment_info(), fingerprint=fp,
                 slots_per_chunk=slots_per_chunk, init_s=init_s, resumed_from_chunk=resumed_from,
                 devices=n_dev)
+    if joined:
+        info["joined_from"] = joined
     run_s = 0.0  # this call's chunk time; prior_run_s is that of earlier calls (a resume)
     chunks_written = chunks_done
     synced = True  # ``state`` holds the output of ``chunks_done`` chunks
@@ -299,7 +315,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
         nonlocal chunks_written
         _scatter(full, jax.device_get(state), positions, ~is_pad)
         _write(paths, full, positions, is_pad, w, info_now, chunks_done, run_s, prior_run_s, fp,
-               checkpoint, history)
+               checkpoint, history, joined)
         chunks_written = chunks_done
 
     try:
@@ -363,7 +379,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
                 complete=bool(np.all((full.learner.n_eps >= program.episodes) | full.learner.diverged)))
     if paths:
         _write(paths, full, positions, is_pad, w, info, chunks_done, run_s, prior_run_s, fp,
-               checkpoint, history)
+               checkpoint, history, joined)
         if save_theta:
             _write_theta(paths["theta"], full, exp)
     return result_from_state(full, w, info)
@@ -383,10 +399,11 @@ def _write_theta(path: str, full, exp: Experiment) -> None:
 
 
 def _write(paths, full, positions, is_pad, worlds, info, chunks, run_s, prior_run_s, fp,
-           checkpoint, history) -> None:
+           checkpoint, history, joined=None) -> None:
     if checkpoint:
         save_checkpoint(paths["ckpt"], full, fp=fp, chunks=chunks, run_s=prior_run_s + run_s,
-                        positions=positions, is_pad=is_pad, batch_history=history)
+                        positions=positions, is_pad=is_pad, batch_history=history,
+                        joined_from=joined)
     res = result_from_state(full, worlds, info)
     save_result(paths["npz"], res)
     meta = dict(info, chunks=chunks, run_s=run_s, total_run_s=prior_run_s + run_s,

@@ -1,0 +1,101 @@
+"""Start a run from the checkpoints of other runs of the same experiment that hold its learners:
+re-partitioning a figure's seed parts (e.g. five two-seed processes joined into two five-seed
+ones, or one part split over two machines).
+
+A learner's numbers do not depend on the batch it runs in (a gathered learner shares nothing
+with its neighbours; a world's key depends on its seed only), and every part advances each of
+its learners by the same ticks per chunk. So parts stopped after the same number of chunks hold
+exactly the learners a run of their union would hold after that many chunks, and a run started
+from them continues exactly (a test compares it with the uninterrupted joint run, bit for bit).
+"""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import numpy as np
+
+from dcob_jax.results.io import json_default
+from dcob_jax.results.merge import comparable_metadata, first_difference
+from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint
+from dcob_jax.runner.experiment import Experiment
+
+
+def _labels(exp: Experiment) -> list[tuple]:
+    w = exp.worlds
+    return [(w.set_names[s], tuple(float(v) for v in w.hypers[h]), int(sd))
+            for s, h, sd in zip(w.set_index, w.hyper_index, w.seed)]
+
+
+def _describe(label) -> str:
+    return f"{label[0]} seed {label[2]}"
+
+
+def _settings(exp: Experiment) -> dict:
+    # through JSON, as a result file holds it (arrays and dataclasses become lists and strings),
+    # then compared as the merge of a figure's parts compares them
+    return comparable_metadata(json.loads(json.dumps(exp.metadata, default=json_default)))
+
+
+def state_from_parts(exp: Experiment, parts, slots_per_chunk: int) -> dict:
+    """The full state of ``exp``'s learners taken from other runs' checkpoints.
+
+    ``parts``: ``[(checkpoint path, that run's Experiment), …]``; each experiment must equal
+    ``exp`` in every setting but its seeds (the fingerprint of its checkpoint is checked against
+    it, with this run's ``slots_per_chunk``). Every learner of ``exp`` must be in exactly one
+    part; a part's other learners are left out. All parts must be at the same chunk.
+
+    Returns dict(state (NumPy pytree, world-indexed like the runner's host state), chunks,
+    run_s (the parts' running time added up: the process-seconds spent so far), joined_from
+    (one entry per part: path, fingerprint, chunks, run_s, seeds)).
+    """
+    if not parts:
+        raise ValueError("init_from: no parts given")
+    want = _labels(exp)
+    found: dict[tuple, tuple[int, int]] = {}  # label -> (part, row)
+    loaded, joined = [], []
+    for p, (path, pexp) in enumerate(parts):
+        diff = first_difference(_settings(exp), _settings(pexp))
+        if diff:
+            raise ValueError(f"init_from: {path}: {diff} differs from this run's; only the "
+                             f"seeds may differ between the parts and the run")
+        init = jax.vmap(pexp.program.init, in_axes=(0, 0, 0, None))
+        template = jax.eval_shape(init, *pexp.device_inputs(), pexp.shared)
+        fp = fingerprint(pexp, slots_per_chunk)
+        try:
+            ck = load_checkpoint(path, template, fp)
+        except ValueError as e:
+            if "another run" in str(e):
+                raise ValueError(f"init_from: {path} was not written by a run of these settings "
+                                 f"and seeds {pexp.metadata.get('seeds')} with "
+                                 f"{slots_per_chunk} slots per chunk") from None
+            raise
+        loaded.append(jax.tree.map(np.asarray, ck["state"]))
+        for row, label in enumerate(_labels(pexp)):
+            if label in found and label in want:
+                raise ValueError(f"init_from: {_describe(label)} is in both "
+                                 f"{parts[found[label][0]][0]} and {path}")
+            found.setdefault(label, (p, row))
+        joined.append(dict(path=str(path), fingerprint=fp, chunks=ck["chunks"], run_s=ck["run_s"],
+                           seeds=list(pexp.metadata.get("seeds", []))))
+        if ck.get("joined_from"):
+            joined[-1]["joined_from"] = ck["joined_from"]
+    missing = [_describe(lb) for lb in want if lb not in found]
+    if missing:
+        raise ValueError(f"init_from: {', '.join(missing)} in none of the parts")
+    used = sorted({found[lb][0] for lb in want})
+    joined = [joined[i] for i in used]
+    chunks = {j["chunks"] for j in joined}
+    if len(chunks) > 1:
+        at = ", ".join(f"{j['path']}: {j['chunks']}" for j in joined)
+        raise ValueError(f"init_from: the parts are at different chunks ({at}); continue each to "
+                         f"the same chunk first (dcob-humanoid --max-chunks N)")
+    rows = [found[lb] for lb in want]
+
+    def take(*leaves):
+        return np.stack([leaves[p][r] for p, r in rows])
+
+    state = jax.tree.map(take, *loaded)
+    return dict(state=state, chunks=chunks.pop(), run_s=float(sum(j["run_s"] for j in joined)),
+                joined_from=joined)
