@@ -21,7 +21,10 @@
 #                                       larger). BG_BF=paper (or skyai, or "paper skyai", or 1 for
 #                                       both) regenerates those basis sets on the GPU meanwhile (as
 #                                       `bf`, spec size 256 x 20 s, about 8 min alone); PART_ARGS: more
-#                                       dcob-humanoid flags (e.g. --episodes 3 for a trial)
+#                                       dcob-humanoid flags (e.g. --episodes 3 for a trial; or
+#                                       "--init-from runs/parts_crawl/s0-4 runs/parts_crawl/s5-9" to
+#                                       split wider local parts into one-seed parts 0-0 … 9-9, one
+#                                       process per core; rejoin them locally with --init-from)
 #   bash scripts/gpu.sh physics         the physics study (issue 13): MJX at 2048 worlds (all pairs vs
 #                                       explicit pairs, 0.2/0.5/1 ms, Newton 10/10 vs 4/4); native MuJoCo
 #                                       on the host's cores (16, 8, 1 threads); the native task tick;

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import math
 import os
 import shutil
@@ -511,6 +512,9 @@ def test_parts_rejoined_continue_as_the_joint_run(tmp_path):
     joined = run(exps[0, 1], out_dir=str(tmp_path / "j"), init_from=[ck[1,], ck[0,]], max_chunks=3)
     assert not joined.info["complete"] and joined.info["resumed_from_chunk"] == 2
     assert [j["seeds"] for j in joined.info["joined_from"]] == [[1], [0]]
+    part_s = [json.load(open(os.path.join(parts[s], "crawl.json")))["total_run_s"] for s in ((1,), (0,))]
+    assert [j["run_s"] for j in joined.info["joined_from"]] == part_s
+    np.testing.assert_allclose(joined.info["total_run_s"] - joined.info["run_s"], sum(part_s))
     mid = str(tmp_path / "mid.ckpt.npz")
     shutil.copy(tmp_path / "j" / "crawl.ckpt.npz", mid)
     # resumed from its own checkpoint: init_from is ignored, the join is still reported
@@ -522,6 +526,10 @@ def test_parts_rejoined_continue_as_the_joint_run(tmp_path):
     whole = (mid, exps[0, 1])
     alone = run(exps[1,], init_from=[whole])
     assert alone.info["complete"] and alone.info["resumed_from_chunk"] == 3
+    # one of the two learners taken: half of the two-seed run's time so far is seed 1's
+    assert [(j["learners"], j["learners_taken"]) for j in alone.info["joined_from"]] == [(2, 1)]
+    mid_s = float(np.load(mid)["__run_s__"])
+    np.testing.assert_allclose(alone.info["total_run_s"] - alone.info["run_s"], mid_s / 2)
     np.testing.assert_array_equal(alone.returns, joint.returns[[1]])
     # refusals
     run(exps[1,], out_dir=parts[1,], max_chunks=3)  # seed 1 now one chunk ahead

@@ -47,8 +47,9 @@ def state_from_parts(exp: Experiment, parts, slots_per_chunk: int) -> dict:
     part; a part's other learners are left out. All parts must be at the same chunk.
 
     Returns dict(state (NumPy pytree, world-indexed like the runner's host state), chunks,
-    run_s (the parts' running time added up: the process-seconds spent so far), joined_from
-    (one entry per part: path, fingerprint, chunks, run_s, seeds)).
+    run_s (what these learners have cost so far: each part's running time in process-seconds,
+    shared out equally over its learners, summed over the learners taken), joined_from (one
+    entry per part used: path, fingerprint, chunks, run_s, seeds, learners, learners_taken)).
     """
     if not parts:
         raise ValueError("init_from: no parts given")
@@ -92,10 +93,12 @@ def state_from_parts(exp: Experiment, parts, slots_per_chunk: int) -> dict:
         raise ValueError(f"init_from: the parts are at different chunks ({at}); continue each to "
                          f"the same chunk first (dcob-humanoid --max-chunks N)")
     rows = [found[lb] for lb in want]
+    for i, j in zip(used, joined):  # a part's running time, shared out over its learners
+        j["learners"], j["learners_taken"] = len(parts[i][1].worlds.seed), sum(p == i for p, _ in rows)
 
     def take(*leaves):
         return np.stack([leaves[p][r] for p, r in rows])
 
     state = jax.tree.map(take, *loaded)
-    return dict(state=state, chunks=chunks.pop(), run_s=float(sum(j["run_s"] for j in joined)),
-                joined_from=joined)
+    run_s = sum(j["run_s"] * j["learners_taken"] / j["learners"] for j in joined)
+    return dict(state=state, chunks=chunks.pop(), run_s=float(run_s), joined_from=joined)
