@@ -300,6 +300,7 @@ def _humanoid(args) -> int:
     from dcob_jax.results import summarise
 
     decisions = resolve_decisions(args.decisions)
+
     def build(seeds):
         return humanoid_experiment(cfg, action_sets=names, seeds=seeds, episodes=args.episodes,
                                    bf=args.bf, backend=args.backend, threads=threads,

@@ -75,9 +75,14 @@ def save_checkpoint(path: str, full, *, fp: str, chunks: int, run_s: float, posi
     atomic_savez(path, arrays)
 
 
+class OtherRunsCheckpoint(ValueError):
+    """The checkpoint was written by a run of other settings (its fingerprint differs)."""
+
+
 def load_checkpoint(path: str, template, fp: str) -> dict:
     """The checkpoint at ``path`` as a dict (state, chunks, run_s, positions, is_pad,
-    batch_history, joined_from); ValueError with a one-line message if it is another run's or unreadable."""
+    batch_history, joined_from); a ValueError with a one-line message if it is unreadable,
+    :class:`OtherRunsCheckpoint` if it is another run's."""
     try:
         z = np.load(path, allow_pickle=False)
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as ex:
@@ -87,8 +92,8 @@ def load_checkpoint(path: str, template, fp: str) -> dict:
         try:
             got = str(z["__fingerprint__"])
             if got != fp:
-                raise ValueError(f"resume: {path} belongs to another run (settings differ); "
-                                 f"{RESTART_HINT}")
+                raise OtherRunsCheckpoint(f"resume: {path} belongs to another run (settings "
+                                          f"differ); {RESTART_HINT}")
             arrays = {k: z[k] for k in z.files}
         except (zipfile.BadZipFile, EOFError, OSError, KeyError) as ex:
             raise ValueError(f"resume: {path} is not a readable checkpoint (truncated or corrupt: "

@@ -18,7 +18,7 @@ import numpy as np
 
 from dcob_jax.results.io import json_default
 from dcob_jax.results.merge import comparable_metadata, first_difference
-from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint
+from dcob_jax.runner.checkpoint import OtherRunsCheckpoint, fingerprint, load_checkpoint
 from dcob_jax.runner.experiment import Experiment
 
 
@@ -66,12 +66,10 @@ def state_from_parts(exp: Experiment, parts, slots_per_chunk: int) -> dict:
         fp = fingerprint(pexp, slots_per_chunk)
         try:
             ck = load_checkpoint(path, template, fp)
-        except ValueError as e:
-            if "another run" in str(e):
-                raise ValueError(f"init_from: {path} was not written by a run of these settings "
-                                 f"and seeds {pexp.metadata.get('seeds')} with "
-                                 f"{slots_per_chunk} slots per chunk") from None
-            raise
+        except OtherRunsCheckpoint:
+            raise ValueError(f"init_from: {path} was not written by a run of these settings "
+                             f"and seeds {pexp.metadata.get('seeds')} with "
+                             f"{slots_per_chunk} slots per chunk") from None
         loaded.append(jax.tree.map(np.asarray, ck["state"]))
         for row, label in enumerate(_labels(pexp)):
             if label in found and label in want:
