@@ -1,16 +1,19 @@
 #!/usr/bin/env bash
 # The project's GPU jobs, one sub-command each, run from the repository root on a GPU machine:
 #
-#   bash scripts/gpu.sh bf [PRESET]     the humanoid's basis functions: random motion on MJX, EM in
-#                                       float64, BF file and diagnostics under $OUT/bf (default paper;
-#                                       EPISODES=256 SECONDS_PER_EP=8 UNITS=200, as the shipped set)
+#   bash scripts/gpu.sh bf [PRESET..]   the humanoid's basis sets (default paper; e.g. paper skyai):
+#                                       random motion on the host's cores (native engine, the same
+#                                       physics; ENGINE=mjx for MJX on the GPU), EM in float64 on the
+#                                       GPU, BF file and diagnostics under $OUT/bf (EPISODES=256
+#                                       SECONDS_PER_EP=20 UNITS=200: the spec's size; the shipped set
+#                                       used 8 s); T_BF per preset (default 270 s)
 #   bash scripts/gpu.sh short-runs BF   short crawl and jump runs (10 seeds x DCOB, GRID3, GRID5,
 #                                       3 episodes) with the BF file BF, side by side
 #   bash scripts/gpu.sh throughput      the throughput studies: Fig. 4 end to end; humanoid bare
 #                                       mjx.step vs the full pipeline vs batch size; simulation knobs;
 #                                       drift of coarser physics steps; navigation pipeline vs batch
 #   bash scripts/gpu.sh owed            what is still owed to a GPU (README, docs/humanoid_throughput.md
-#                                       "Not measured"): the skyai basis set; the pipeline at
+#                                       "Not measured"; the basis sets: `bf paper skyai`): the pipeline at
 #                                       B = 16384, 256, 1 beside bare B = 1024; the knobs not yet timed
 #   bash scripts/gpu.sh parts TASK S..  figure parts on the machine's CPU cores (native backend, long-run
 #                                       setting, E = 1, gathered decisions): one process per seed list
@@ -57,13 +60,16 @@ BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 
 case "$job" in
 bf)
-  preset=${2:-paper}
+  shift; [ $# -gt 0 ] || set -- paper
   mkdir -p "$OUT/bf"
-  s "$preset basis set"
-  timeout ${T_BF:-270} "${NGNET_EM[@]}" --preset "$preset" --seed 0 --episodes ${EPISODES:-256} \
-    --seconds ${SECONDS_PER_EP:-8} --units ${UNITS:-200} --no-plots --out "$OUT/bf" \
-    --save-data "$OUT/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log.txt" 2>&1
-  echo "rc=$?"; grep -v "iteration" "$OUT/bf_log.txt" | tail -12 | cut -c1-200
+  for preset in "$@"; do
+    s "$preset basis set (data on ${ENGINE:-native}, EM on the GPU)"
+    timeout ${T_BF:-270} "${NGNET_EM[@]}" --preset "$preset" --seed 0 --episodes ${EPISODES:-256} \
+      --seconds ${SECONDS_PER_EP:-20} --units ${UNITS:-200} --engine ${ENGINE:-native} \
+      --threads ${THREADS:-$(nproc)} --no-plots --out "$OUT/bf" \
+      --save-data "$OUT/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log_$preset.txt" 2>&1
+    echo "rc=$?"; grep -v "iteration" "$OUT/bf_log_$preset.txt" | grep -v "Failed to import" | tail -12 | cut -c1-200
+  done
   ;;
 short-runs)
   bf=${2:-$BF}
@@ -98,11 +104,6 @@ throughput)
     --action-sets DCOB --slots 500 --out "$OUT/nav_gpu.jsonl" 2>&1 | quiet
   ;;
 owed)
-  mkdir -p "$OUT/bf"
-  s "skyai basis set"
-  timeout ${T_BF:-260} "${NGNET_EM[@]}" --preset skyai --seed 0 --episodes 256 --seconds 8 --units 200 \
-    --no-plots --out "$OUT/bf" > "$OUT/bf_log.txt" 2>&1
-  echo "rc=$?"; grep -v "iteration" "$OUT/bf_log.txt" | tail -8 | cut -c1-200
   s "pipeline 16384, 256, 1 (bare 1024 as the baseline)"
   timeout ${T_PIPE:-170} python3 -m benchmarks.humanoid_throughput scaling --batches 1024,16384,256,1 \
     --pipeline-batches 16384,256,1 --ticks 4 --repeats 2 --bf "$BF" \

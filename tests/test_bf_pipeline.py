@@ -70,6 +70,23 @@ def test_pipeline_end_to_end_is_deterministic(tmp_path):
     assert len(ma["em"]["phases"]) == 4 and ma["em"]["phases"][0]["iterations"] >= 1
 
 
+@pytest.mark.mjx
+def test_pipeline_on_the_native_engine(tmp_path):
+    # the CPU's engine for spec-size data: the same command, the data simulated by C MuJoCo
+    pytest.importorskip("mujoco")
+    from dcob_jax.bf.command import main
+
+    args = ["--episodes", "6", "--seconds", "1.0", "--units", "5", "--max-iter", "20", "--no-plots",
+            "--engine", "native", "--threads", "2", "--batch", "4"]
+    assert main(args + ["--out", str(tmp_path / "n")]) == 0
+    meta = json.loads((tmp_path / "n" / "humanoid_bf_paper.json").read_text())
+    assert meta["data"]["engine"] == "native" and meta["data"]["diverged_episodes"] == 0
+    assert meta["data"]["train_samples"] + meta["data"]["val_samples"] == 6 * 200 // 2
+    assert meta["data"]["physics"]["substeps"] == 25
+    u = load_ngnet(tmp_path / "n" / "humanoid_bf_paper.dat", dim=21)
+    assert 5 <= u.num_units <= 5 + 8 and np.all(np.isfinite(u.mu))
+
+
 # --------------------------------------------------------------------------------------------
 # dcob-ngnet-em: safe defaults, checks before any work, one-line errors (issue 9 items 1, 3, 4, 8)
 # --------------------------------------------------------------------------------------------
@@ -170,6 +187,8 @@ def test_console_script_help_imports_no_jax():
     (["--max-iter", "0"], "--max-iter: got 0"),
     (["--chunk-size", "0"], "--chunk-size: got 0"),
     (["--save-max", "0"], "--save-max: got 0"),
+    (["--engine", "ode"], "--engine: got 'ode'"),
+    (["--threads", "0"], "--threads: got 0"),
     (["--seed", "-1"], "--seed: got -1"),
     (["--seconds", "0.001"], "--seconds: got 0.001"),
     (["--preset", "fast"], "--preset: got 'fast'"),

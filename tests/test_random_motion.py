@@ -10,6 +10,7 @@ pytest.importorskip("mujoco")
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
 from dcob_jax.bf import random_motion as rm  # noqa: E402
+from dcob_jax.humanoid import native  # noqa: E402
 
 pytestmark = pytest.mark.mjx
 
@@ -33,6 +34,20 @@ def test_mjx_data_matches_native_mujoco_replay(skyai_episodes):
     assert err[:, 0].max() < 1e-3  # torso height (m)
     # and the robot really moved: this is no standing-still comparison
     assert np.abs(xs[0, -1, 5:10]).max() > 0.2
+
+
+def test_native_collector_gives_the_mjx_episodes(skyai_episodes):
+    # the CPU's engine for the BF data: the same moves from the same keys, the same physics
+    cfg, _, xs, us, div = skyai_episodes
+    col = rm.make_native_collector(cfg, ticks=80)
+    xn, un, dn = (np.asarray(a) for a in col(jax.random.split(jax.random.PRNGKey(3), 3)))
+    assert xn.shape == xs.shape and un.shape == us.shape and not dn.any()
+    assert np.abs(xn - xs)[:, :, 5:10].max() < 2e-3  # joint angles, as the replay check
+    assert np.abs(xn - xs)[:, :, 0].max() < 1e-3  # torso height
+    assert np.abs(un - us).max() < 2e-3  # the moves (drawn from the observed state) agree too
+    lo, hi = rm.joint_ranges(hm.make_physics(cfg))
+    lo_c, hi_c = rm.joint_ranges(native.native_model(cfg))
+    np.testing.assert_array_equal(lo, lo_c), np.testing.assert_array_equal(hi, hi_c)
 
 
 def test_moves_stay_within_the_joint_ranges(skyai_episodes):

@@ -19,8 +19,10 @@ never a default output. Every flag and the output folder are checked before anyt
 (a bad one is one ``dcob-ngnet-em: error:`` line naming the flag, exit status 2). Nothing from JAX
 or MuJoCo is imported before the arguments are parsed, so ``--help`` is immediate.
 
-The data is simulated with the preset's humanoid physics on MJX (batched episodes), so the run
-wants a GPU for paper-size data; ``--episodes``/``--seconds`` scale it down for a CPU.
+The data is simulated with the preset's humanoid physics, on MJX (``--engine mjx``, batched
+episodes: the GPU's engine) or on C MuJoCo in the formulation shared with MJX (``--engine
+native``: the CPU's engine, the same physics; spec-size data, 256 episodes of 20 s, is about
+10⁷ physics steps, tens of minutes of one core); ``--episodes``/``--seconds`` scale it down.
 """
 
 from __future__ import annotations
@@ -66,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"length of each episode, in (0, {MAX_SECONDS:g}] s")
     p.add_argument("--batch", type=int, default=None, metavar="N",
                    help="episodes simulated at once (default: all)")
+    p.add_argument("--engine", default="mjx", metavar="E",
+                   help="data simulator: 'mjx' (the GPU's) or 'native' (C MuJoCo, same physics)")
+    p.add_argument("--threads", type=int, default=1, metavar="N",
+                   help="CPU threads of the native engine")
     p.add_argument("--keep-every", type=int, default=2, metavar="N", help="keep every N-th tick")
     p.add_argument("--val-fraction", type=float, default=0.1, metavar="F",
                    help="fraction of episodes held out, in (0, 1)")
@@ -98,8 +104,10 @@ def check_numbers(args) -> None:
         check_preset(args.preset)
     except ValueError as e:
         raise UsageError(f"--{e}") from None
+    if args.engine not in ("mjx", "native"):
+        raise UsageError(f"--engine: got {args.engine!r}; allowed values are mjx, native")
     lows = (("seed", 0), ("episodes", 2), ("keep_every", 1), ("units", 1), ("max_iter", 1),
-            ("batch", 1), ("chunk_size", 1), ("save_max", 1))
+            ("batch", 1), ("chunk_size", 1), ("save_max", 1), ("threads", 1))
     for name, lo in lows:
         v = getattr(args, name)
         if v is not None and v < lo:
@@ -254,7 +262,8 @@ def run(args, argv) -> int:
     t0 = time.perf_counter()
     data, data_info, _ = generate_data(args.preset, episodes=args.episodes, seconds=args.seconds,
                                        seed=args.seed, keep_every=args.keep_every,
-                                       val_fraction=args.val_fraction, batch=args.batch, say=say)
+                                       val_fraction=args.val_fraction, batch=args.batch,
+                                       engine=args.engine, threads=args.threads, say=say)
     t = data.x.shape[0]
     if args.units * MIN_CLUSTER > t or data.x_val.shape[0] == 0:
         raise UsageError(f"--units: got {args.units}; only {t} training and "

@@ -15,9 +15,10 @@ episodes with ``vmap`` at the top (:func:`make_collector`).
 
 Simulators. :func:`generate_data` takes the rollouts from a *collector*, ``collect(keys (B,)) ->
 (x (B, T+1, 21), u (B, T, 5), diverged (B, T))``, made by the factory ``ENGINES[engine](cfg,
-ticks)``. ``"mjx"`` (:func:`make_collector`, batched on MJX) is the only engine today; a second
-simulator (e.g. native MuJoCo) plugs in as one more entry with the same signature, and everything
-after the rollouts (:func:`to_samples`, EM) is shared.
+ticks)``: ``"mjx"`` (:func:`make_collector`, batched on MJX, the GPU's engine) or ``"native"``
+(:func:`make_native_collector`, C MuJoCo in the formulation shared with MJX, the CPU's engine:
+the same episodes of the same physics, in float64, one C call per tick for the batch).
+Everything after the rollouts (:func:`to_samples`, EM) is shared.
 """
 
 from __future__ import annotations
@@ -101,10 +102,10 @@ def make_episode(task, cfg: HumanoidConfig, ticks: int, joint_lo, joint_hi):
 
 
 def joint_ranges(phys) -> tuple[np.ndarray, np.ndarray]:
-    """The ranges of q1…q5 (J1, J3, J8, J9, J10) from the model."""
+    """The ranges of q1…q5 (J1, J3, J8, J9, J10) from the model (a Physics or an MjModel)."""
     from dcob_jax.humanoid import model as hm
 
-    m = phys.mj_model
+    m = getattr(phys, "mj_model", phys)
     rng = np.array([m.jnt_range[m.joint(hm.JOINT_NAMES[j]).id] for j in hm.CONTROLLED])
     return rng[:, 0], rng[:, 1]
 
@@ -117,6 +118,21 @@ def make_collector(cfg: HumanoidConfig, ticks: int, phys=None):
     phys = hm.make_physics(cfg) if phys is None else phys
     task = henv.make_task(cfg, phys)
     lo, hi = joint_ranges(phys)
+    return jax.jit(jax.vmap(make_episode(task, cfg, ticks, lo, hi)))
+
+
+def make_native_collector(cfg: HumanoidConfig, ticks: int, threads: int = 1):
+    """:func:`make_collector` on the native backend (``make_task(cfg, backend='native')``): the
+    moves are drawn by the same JAX code from the same keys and each tick's physics of the whole
+    batch is one call into C MuJoCo on ``threads`` threads. The C model computes MJX's step
+    (docs/humanoid_throughput.md, "One formulation for both engines"), so the data are those of
+    the MJX collector up to float rounding; the task's arrays follow JAX's x64 switch."""
+    from dcob_jax.humanoid import env as henv
+    from dcob_jax.humanoid import native
+
+    task = henv.make_task(cfg, backend="native", threads=threads)
+    m = native.native_model(cfg)
+    lo, hi = joint_ranges(m)
     return jax.jit(jax.vmap(make_episode(task, cfg, ticks, lo, hi)))
 
 
@@ -209,15 +225,18 @@ def native_replay(cfg: HumanoidConfig, refs: np.ndarray, phys=None) -> np.ndarra
 # A collector factory: (cfg, ticks) -> collect(keys (B,)) -> (x (B, T+1, 21), u (B, T, 5),
 # diverged (B, T)), arrays of one batch of episodes, one key each.
 CollectorFactory = Callable[["HumanoidConfig", int], Callable]
-ENGINES: dict[str, CollectorFactory] = {"mjx": lambda cfg, ticks: make_collector(cfg, ticks)}
+ENGINES: dict[str, CollectorFactory] = {
+    "mjx": lambda cfg, ticks, threads=1: make_collector(cfg, ticks),
+    "native": lambda cfg, ticks, threads=1: make_native_collector(cfg, ticks, threads)}
 
 
 def generate_data(preset: str, *, episodes: int, seconds: float, seed: int, keep_every: int,
                   val_fraction: float, batch: int | None = None, engine: str = "mjx",
-                  say=print):
+                  threads: int = 1, say=print):
     """Random-motion rollouts of ``episodes`` episodes of ``seconds`` s with the ``preset``
-    humanoid physics, simulated by ``ENGINES[engine]`` in batches of ``batch`` → (MotionData,
-    info dict for the metadata, (xs, us) raw rollouts)."""
+    humanoid physics, simulated by ``ENGINES[engine]`` (``threads``: the native engine's CPU
+    threads) in batches of ``batch`` → (MotionData, info dict for the metadata, (xs, us) raw
+    rollouts)."""
     from dcob_jax.presets import humanoid_config
 
     if engine not in ENGINES:
@@ -225,7 +244,7 @@ def generate_data(preset: str, *, episodes: int, seconds: float, seed: int, keep
     cfg = humanoid_config("crawl", preset)
     ticks = int(round(seconds / cfg.tick_s))
     batch = episodes if batch is None else min(batch, episodes)
-    col = ENGINES[engine](cfg, ticks)
+    col = ENGINES[engine](cfg, ticks, threads)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     xs, us, div = [], [], []
     t0 = time.perf_counter()
@@ -243,8 +262,10 @@ def generate_data(preset: str, *, episodes: int, seconds: float, seed: int, keep
                 keep_every=keep_every, val_fraction=val_fraction,
                 diverged_episodes=int(np.asarray(div).any(axis=1).sum()),
                 train_samples=int(data.x.shape[0]), val_samples=int(data.x_val.shape[0]),
-                data_seconds=time.perf_counter() - t0, physics=dict(
+                data_seconds=time.perf_counter() - t0, engine=engine, physics=dict(
                     torque_limit=cfg.torque_limit, kp=cfg.kp, kd=cfg.kd,
                     pd_integration=cfg.pd_integration, physics_dt=cfg.physics_dt,
-                    self_collision=cfg.self_collision, reference_offset=cfg.reference_offset))
+                    self_collision=cfg.self_collision, reference_offset=cfg.reference_offset,
+                    substeps=cfg.substeps, solver_iterations=cfg.solver_iterations,
+                    ls_iterations=cfg.ls_iterations))
     return data, info, (xs, us)
