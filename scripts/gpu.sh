@@ -22,8 +22,9 @@
 #                                       it), stopping after MAX_MINUTES (default 8); the folder comes
 #                                       back as $OUT/parts_TASK.tar.gz (split into 15 MB pieces if
 #                                       larger). BG_BF=paper (or skyai, or "paper skyai", or 1 for
-#                                       both) regenerates those basis sets on the GPU meanwhile (as
-#                                       `bf`, spec size 256 x 20 s, about 8 min alone); PART_ARGS: more
+#                                       both) makes those basis sets meanwhile, one after the other
+#                                       (as `bf`: data on BF_THREADS=4 host cores, EM on the GPU,
+#                                       spec size 256 x 20 s; all within T_BF); PART_ARGS: more
 #                                       dcob-humanoid flags (e.g. --episodes 3 for a trial; or
 #                                       "--init-from runs/parts_crawl/s0-4 runs/parts_crawl/s5-9" to
 #                                       split wider local parts into one-seed parts 0-0 … 9-9, one
@@ -117,12 +118,17 @@ parts)
   dir=runs/parts_$task
   mkdir -p "$dir"
   if [ -n "${BG_BF:-}" ]; then
+    # the basis sets one after the other beside the parts: data on BF_THREADS host cores (native
+    # engine; the parts take one core each), EM on the GPU; the whole loop bounded by T_BF
     bf_presets=$BG_BF; [ "$bf_presets" = 1 ] && bf_presets="paper skyai"
-    for p in $bf_presets; do
-      mkdir -p "/tmp/bf_$p"
-      XLA_PYTHON_CLIENT_MEM_FRACTION=0.45 timeout ${T_BF:-570} "${NGNET_EM[@]}" --preset $p --seed 0 \
-        --episodes 256 --seconds 20 --units 200 --no-plots --out "/tmp/bf_$p" > "/tmp/bf_$p/log.txt" 2>&1 &
-    done
+    for p in $bf_presets; do mkdir -p "/tmp/bf_$p"; done
+    ( deadline=$(( $(date +%s) + ${T_BF:-570} ))
+      for p in $bf_presets; do
+        left=$(( deadline - $(date +%s) )); [ $left -gt 30 ] || break
+        timeout $left "${NGNET_EM[@]}" --preset $p --seed 0 --episodes ${EPISODES:-256} --seconds ${SECONDS_PER_EP:-20} \
+          --units ${UNITS:-200} --engine ${ENGINE:-native} --threads ${BF_THREADS:-4} --no-plots \
+          --out "/tmp/bf_$p" > "/tmp/bf_$p/log.txt" 2>&1
+      done ) &
   fi
   HUM=(python3 -c 'import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))')
   for seeds in "$@"; do
