@@ -245,13 +245,61 @@ class LearnerProgram:
         """The second half of a tick for one learner taken alone (not under a vmap): the
         decisions of the slots in ``ended``, each slot's skipped unless it ended, on the rows of
         θ that the learner's action set has (``set_sizes``). The runner's gathered decisions
-        call this for each learner that decides."""
+        take the same decisions in the batch with :meth:`decide_in_batch` (bitwise these)."""
         if self.set_sizes is None or len(set(self.set_sizes)) == 1:
             rows = self.num_actions if self.set_sizes is None else self.set_sizes[0]
             return self._decide_all(s, hyper, aset, shared, ended, rows=rows, alone=True)
         branches = [lambda s_, r=r: self._decide_all(s_, hyper, aset, shared, ended, rows=r, alone=True)
                     for r in self.set_sizes]
         return jax.lax.switch(aset.set_index, branches, s)
+
+    def row_groups(self) -> tuple[int, ...]:
+        """|A| of each action set of the run, by ``set_index`` (one entry, all rows, when every
+        learner uses the same number): the static row counts of :meth:`decide_in_batch`."""
+        if self.set_sizes is None:
+            return (self.num_actions,)
+        return tuple(self.set_sizes)
+
+    def decide_in_batch(self, states: ProgramState, i, rows: int, hyper: LearnerHyper, aset,
+                        shared: Shared, ended) -> ProgramState:
+        """:meth:`decide` for learner ``i`` of a batch (every leaf of ``states``, ``hyper``,
+        ``aset`` and ``ended`` has the learner axis first) whose action set has ``rows`` actions
+        (static: the runner loops over the deciding learners set by set), written back at ``i``.
+
+        Bitwise ``decide(take(states, i), …)`` put back at ``i``: the same operations on the same
+        (rows, K) arrays. But θ, the traces and ``dq_own`` are read and written only in the
+        learner's own rows, in place in the loop's carry, instead of copying the padded arrays
+        (GRID5's 3 125 rows, 2.5 MB each for every learner of a mixed run) out of the batch and
+        back for every decision: a DCOB decision of Fig. 6 costs 0.7 ms instead of 3.8 on the CPU.
+
+        The rows are passed through a one-trip while loop whose trip count XLA cannot see
+        (``i >= 0``) and whose body keeps them as they are (a select on a false runtime
+        condition): that makes them buffers of their own. Without it XLA fuses the slice into
+        the θ update, reads the old trace rows there from the batch buffer that the trace's
+        write-back updates in place, and so copies the whole batch's trace for every decision."""
+        take = lambda t: jax.tree.map(lambda v: jax.lax.dynamic_index_in_dim(v, i, 0, False), t)  # noqa: E731
+        strip = lambda t: ProgramState(t.learner._replace(theta=None),  # noqa: E731
+                                       t.slots._replace(trace=None, dq_own=None), t.log)
+        theta, trace, dq_own = states.learner.theta, states.slots.trace, states.slots.dq_own
+        own = (jax.lax.dynamic_slice(theta, (i, 0, 0), (1, rows) + theta.shape[2:])[0],
+               jax.lax.dynamic_slice(trace, (i, 0, 0, 0), (1, trace.shape[1], rows)
+                                     + trace.shape[3:])[0],
+               jax.lax.dynamic_slice(dq_own, (i, 0, 0), (1, dq_own.shape[1], rows))[0])
+        once = (i >= 0).astype(jnp.int32)
+        _, own = jax.lax.while_loop(
+            lambda c: c[0] < once,
+            lambda c: (c[0] + 1, jax.tree.map(lambda v: jnp.where(c[0] < 0, jnp.zeros_like(v), v), c[1])),
+            (jnp.zeros((), jnp.int32), own))
+        rest = take(strip(states))
+        s_i = ProgramState(rest.learner._replace(theta=own[0]),
+                           rest.slots._replace(trace=own[1], dq_own=own[2]), rest.log)
+        out = self._decide_all(s_i, take(hyper), take(aset), shared, take(ended), rows=rows, alone=True)
+        put = lambda v, u: jax.lax.dynamic_update_index_in_dim(v, u, i, 0)  # noqa: E731
+        at = lambda v, u: jax.lax.dynamic_update_slice(v, u[None], (i,) + (0,) * u.ndim)  # noqa: E731
+        new = jax.tree.map(put, strip(states), strip(out))
+        return ProgramState(new.learner._replace(theta=at(theta, out.learner.theta)),
+                            new.slots._replace(trace=at(trace, out.slots.trace),
+                                               dq_own=at(dq_own, out.slots.dq_own)), new.log)
 
     def tick(self, s: ProgramState, hyper: LearnerHyper, aset, shared: Shared) -> ProgramState:
         """One tick: every running slot's action advances, then the ended ones decide in order."""
@@ -289,7 +337,7 @@ class LearnerProgram:
         they cost no extra pass over θ, e or the log."""
         task, slots = self.task, s.slots
         rows = self.num_actions if rows is None else int(rows)
-        sliced = rows < self.num_actions
+        sliced = rows < s.learner.theta.shape[0]  # θ may come already cut to its rows
         valid = asets.action_mask(aset, rows)
         catch_up = self.episodes_in_flight > 1 and self.value_cache == "cached"
 

@@ -84,20 +84,23 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
 
 def _gathered_tick(program: LearnerProgram, states: ProgramState, hyper, aset, shared) -> ProgramState:
     """One tick of a batch with gathered decisions: the physics of every learner at once, then
-    each learner that has a slot whose action ended takes its decisions alone, in learner order
-    (learners share nothing, so the order changes no number)."""
+    each learner that has a slot whose action ended takes its decisions alone, set after set and
+    in learner order within a set (learners share nothing, so the order changes no number). A
+    set's loop knows the set's row count statically, so each decision reads and writes only its
+    own rows of the batch's θ and traces, in place (:meth:`LearnerProgram.decide_in_batch`)."""
     states, ended = jax.vmap(program.advance)(states)
     deciding = jnp.any(ended, axis=-1)
     width = deciding.shape[0]
-    order = jnp.nonzero(deciding, size=width, fill_value=0)[0]
+    groups = program.row_groups()
+    for k, rows in enumerate(groups):
+        mine = deciding if len(groups) == 1 else deciding & (aset.set_index == k)
+        order = jnp.nonzero(mine, size=width, fill_value=0)[0]
 
-    def one(k, st):
-        i = order[k]
-        take = lambda t: jax.tree.map(lambda v: jax.lax.dynamic_index_in_dim(v, i, 0, False), t)  # noqa: E731
-        s_i = program.decide(take(st), take(hyper), take(aset), shared, take(ended))
-        return jax.tree.map(lambda v, u: jax.lax.dynamic_update_index_in_dim(v, u, i, 0), st, s_i)
+        def one(j, st, order=order, rows=rows):
+            return program.decide_in_batch(st, order[j], rows, hyper, aset, shared, ended)
 
-    return jax.lax.fori_loop(0, jnp.sum(deciding.astype(jnp.int32)), one, states)
+        states = jax.lax.fori_loop(0, jnp.sum(mine.astype(jnp.int32)), one, states)
+    return states
 
 
 def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
