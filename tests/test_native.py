@@ -423,27 +423,8 @@ def test_gathered_decisions_equal_batched_and_are_batch_independent():
     np.testing.assert_array_equal(alone.ep_len[0], gathered.ep_len[5])
 
 
-def _take_decide_put_tick(program, states, hyper, aset, shared):
-    """The reference gathered tick: each deciding learner's whole state (θ and traces padded to
-    the largest set) taken out of the batch, :meth:`decide` on it, put back."""
-    import jax
-    import jax.numpy as jnp
-
-    states, ended = jax.vmap(program.advance)(states)
-    deciding = jnp.any(ended, axis=-1)
-    order = jnp.nonzero(deciding, size=deciding.shape[0], fill_value=0)[0]
-
-    def one(k, st):
-        i = order[k]
-        take = lambda t: jax.tree.map(lambda v: jax.lax.dynamic_index_in_dim(v, i, 0, False), t)  # noqa: E731
-        s_i = program.decide(take(st), take(hyper), take(aset), shared, take(ended))
-        return jax.tree.map(lambda v, u: jax.lax.dynamic_update_index_in_dim(v, u, i, 0), st, s_i)
-
-    return jax.lax.fori_loop(0, jnp.sum(deciding.astype(jnp.int32)), one, states)
-
-
 @pytest.mark.parametrize("e", [1, pytest.param(2, marks=pytest.mark.slow)])
-def test_decisions_in_the_batch_are_bitwise_the_lone_learners(monkeypatch, e):
+def test_decisions_in_the_batch_are_bitwise_the_lone_learners(e):
     """The runner's gathered tick (each decision on the learner's own rows of the batch's θ and
     traces, set by set: LearnerProgram.decide_in_batch) leaves every leaf of the state, θ and the
     traces included, bit for bit as taking each deciding learner out, deciding, putting it back."""
@@ -456,9 +437,8 @@ def test_decisions_in_the_batch_are_bitwise_the_lone_learners(monkeypatch, e):
     inputs = exp.device_inputs()
     s0 = jax.tree.map(np.asarray, loop.batched_init(exp.program)(*inputs, exp.shared))
     out = {}
-    for name, tick in (("in_batch", loop._gathered_tick), ("take_put", _take_decide_put_tick)):
-        monkeypatch.setattr(loop, "_gathered_tick", tick)
-        f = loop.batched_chunk(exp.program, 120, donate=False)
+    for name, tick in (("in_batch", None), ("take_put", loop.reference_gathered_tick)):
+        f = loop.batched_chunk(exp.program, 120, donate=False, gathered_tick=tick)
         out[name] = jax.tree.map(np.asarray, f(s0, inputs[1], inputs[2], exp.shared))
     assert int(out["in_batch"].learner.n_eps.sum()) >= 6  # episodes ended, resets were taken
     for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(out["in_batch"]),

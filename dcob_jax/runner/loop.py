@@ -41,7 +41,8 @@ def batched_init(program: LearnerProgram):
     return jax.jit(jax.vmap(program.init, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS))
 
 
-def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = True, mesh=None):
+def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = True, mesh=None,
+                  gathered_tick=None):
     """jit of ``num_slots`` ticks of vmap(tick) over learners (one chunk). A tick at which no
     learner of the batch is live is skipped, so a chunk costs little once all have finished.
 
@@ -51,7 +52,8 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
     fast form: a Fig. 6 batch of 30 learners has a learner ending an action on most ticks, but
     only one or two at a time, and a masked vmapped decision costs every learner a pass over θ
     and its trace padded to the largest set (GRID5's 3125 rows). On a GPU the vmapped form is
-    the fast one.
+    the fast one. ``gathered_tick``: another implementation of that tick (checks and benchmarks:
+    :func:`reference_gathered_tick`).
 
     With a ``mesh`` (see :func:`world_mesh`) the learner axis of every input and output is sharded
     over it and the shared data replicated, so a chunk's output state is a valid input of the next
@@ -61,7 +63,7 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
     if program.decisions == "gathered":
         if mesh is not None:
             raise ValueError("decisions: 'gathered' runs on one device; use 'batched' with devices")
-        vtick = functools.partial(_gathered_tick, program)
+        vtick = functools.partial(gathered_tick or _gathered_tick, program)
     else:
         vtick = jax.vmap(program.tick, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS)
 
@@ -101,6 +103,25 @@ def _gathered_tick(program: LearnerProgram, states: ProgramState, hyper, aset, s
 
         states = jax.lax.fori_loop(0, jnp.sum(mine.astype(jnp.int32)), one, states)
     return states
+
+
+def reference_gathered_tick(program: LearnerProgram, states: ProgramState, hyper, aset,
+                            shared) -> ProgramState:
+    """The gathered tick as first written, kept as the reference that :func:`_gathered_tick` is
+    checked against bit for bit (tests, ``benchmarks.humanoid_decisions``): each deciding
+    learner's whole state, θ and traces padded to the largest set, taken out of the batch,
+    :meth:`LearnerProgram.decide` on it, put back. Several times slower per decision on the CPU."""
+    states, ended = jax.vmap(program.advance)(states)
+    deciding = jnp.any(ended, axis=-1)
+    order = jnp.nonzero(deciding, size=deciding.shape[0], fill_value=0)[0]
+
+    def one(k, st):
+        i = order[k]
+        take = lambda t: jax.tree.map(lambda v: jax.lax.dynamic_index_in_dim(v, i, 0, False), t)  # noqa: E731
+        s_i = program.decide(take(st), take(hyper), take(aset), shared, take(ended))
+        return jax.tree.map(lambda v, u: jax.lax.dynamic_update_index_in_dim(v, u, i, 0), st, s_i)
+
+    return jax.lax.fori_loop(0, jnp.sum(deciding.astype(jnp.int32)), one, states)
 
 
 def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
