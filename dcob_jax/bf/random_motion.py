@@ -222,9 +222,10 @@ def native_replay(cfg: HumanoidConfig, refs: np.ndarray, phys=None) -> np.ndarra
     return np.stack(out)
 
 
-# A collector factory: (cfg, ticks) -> collect(keys (B,)) -> (x (B, T+1, 21), u (B, T, 5),
-# diverged (B, T)), arrays of one batch of episodes, one key each.
-CollectorFactory = Callable[["HumanoidConfig", int], Callable]
+# A collector factory: (cfg, ticks, threads) -> collect(keys (B,)) -> (x (B, T+1, 21), u (B, T, 5),
+# diverged (B, T)), arrays of one batch of episodes, one key each (threads: CPU threads of an
+# engine that uses them, ignored by MJX).
+CollectorFactory = Callable[["HumanoidConfig", int, int], Callable]
 ENGINES: dict[str, CollectorFactory] = {
     "mjx": lambda cfg, ticks, threads=1: make_collector(cfg, ticks),
     "native": lambda cfg, ticks, threads=1: make_native_collector(cfg, ticks, threads)}
