@@ -62,15 +62,18 @@ BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 case "$job" in
 bf)
   shift; [ $# -gt 0 ] || set -- paper
-  mkdir -p "$OUT/bf"
+  mkdir -p "$OUT/bf" /tmp/bf
   for preset in "$@"; do
     s "$preset basis set (data on ${ENGINE:-native}, EM on the GPU)"
     timeout ${T_BF:-270} "${NGNET_EM[@]}" --preset "$preset" --seed 0 --episodes ${EPISODES:-256} \
       --seconds ${SECONDS_PER_EP:-20} --units ${UNITS:-200} --engine ${ENGINE:-native} \
-      --threads ${THREADS:-$(nproc)} --no-plots --out "$OUT/bf" \
+      --threads ${THREADS:-$(nproc)} --no-plots --out /tmp/bf \
       --save-data "$OUT/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log_$preset.txt" 2>&1
     echo "rc=$?"; grep -v "iteration" "$OUT/bf_log_$preset.txt" | grep -v "Failed to import" | tail -12 | cut -c1-200
   done
+  # the set, its metadata and (if the EM ran out of time) its checkpoint; not the full data file
+  # (≈ 0.2 GB at the spec's size: regenerate it with the same command where the fit goes on)
+  find /tmp/bf -maxdepth 1 -name 'humanoid_bf_*' ! -name '*_data.npz' -exec cp {} "$OUT/bf/" \;
   ;;
 short-runs)
   bf=${2:-$BF}
@@ -141,7 +144,7 @@ parts)
   s "parts done"
   for seeds in "$@"; do echo "seeds $seeds:"; tr '\r' '\n' < "$dir/s$seeds/log.txt" | grep -v "Failed to import" | grep -E "^\[|chunk|error|stopped" | tail -3 | cut -c1-240; done
   if [ -n "${BG_BF:-}" ]; then
-    for p in $bf_presets; do grep -v iteration "/tmp/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" -C /tmp "bf_$p"; done
+    for p in $bf_presets; do grep -v iteration "/tmp/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" --exclude='*_data.npz' -C /tmp "bf_$p"; done
   fi
   tar czf "/tmp/parts_$task.tar.gz" "$dir"
   if [ "$(stat -c %s "/tmp/parts_$task.tar.gz")" -gt 15000000 ]; then

@@ -87,6 +87,48 @@ def test_pipeline_on_the_native_engine(tmp_path):
     assert 5 <= u.num_units <= 5 + 8 and np.all(np.isfinite(u.mu))
 
 
+@pytest.mark.mjx
+def test_interrupted_run_resumes_to_the_same_set(tmp_path, monkeypatch, capsys):
+    # stopped in the middle of the EM, the same command reuses the saved data and finishes the
+    # fit bit for bit: the same .dat as a run never stopped
+    pytest.importorskip("mujoco")
+    from dcob_jax.bf import checkpoint, command
+
+    args = ["--episodes", "6", "--seconds", "1.0", "--units", "5", "--max-iter", "20", "--no-plots",
+            "--engine", "native", "--batch", "6"]
+    assert command.main(args + ["--out", str(tmp_path / "a")]) == 0
+    assert (tmp_path / "a" / "humanoid_bf_paper_data.npz").exists()
+    assert not (tmp_path / "a" / "humanoid_bf_paper.ckpt.npz").exists()
+    monkeypatch.setattr(command, "SAVE_EVERY_S", 0.0)
+    save, calls = checkpoint.save_fit_state, []
+
+    def save_then_stop(*a, **k):
+        save(*a, **k)
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(checkpoint, "save_fit_state", save_then_stop)
+    out_b = tmp_path / "b"
+    capsys.readouterr()
+    assert command.main(args + ["--out", str(out_b)]) == 130
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "resumes the fit from" in err and "EM phase 0, saved after its iteration 3" in err, err
+    assert not (out_b / "humanoid_bf_paper.dat").exists()
+    monkeypatch.setattr(checkpoint, "save_fit_state", save)
+    assert command.main(args + ["--out", str(out_b)]) == 0
+    err = capsys.readouterr().err
+    assert "[data] reusing" in err and "resuming EM phase 0 after 3 iterations" in err
+    ma = json.loads((tmp_path / "a" / "humanoid_bf_paper.json").read_text())
+    mb = json.loads((out_b / "humanoid_bf_paper.json").read_text())
+    assert mb["sha256_dat"] == ma["sha256_dat"]
+    assert mb["em"]["iterations"] == ma["em"]["iterations"]
+    assert mb["data_reused"] and len(mb["resumed"]) == 1 and mb["resumed"][0]["iteration"] == 3
+    assert not (out_b / "humanoid_bf_paper.ckpt.npz").exists()
+    # the set exists now: a rerun needs --force, and then refits the same data from the start
+    assert command.main(args + ["--out", str(out_b)]) == 2
+
+
 # --------------------------------------------------------------------------------------------
 # dcob-ngnet-em: safe defaults, checks before any work, one-line errors (issue 9 items 1, 3, 4, 8)
 # --------------------------------------------------------------------------------------------
@@ -250,6 +292,42 @@ def test_refuses_to_overwrite_a_set_without_force(checked_only, capsys):
     assert (out / "humanoid_bf_paper.dat").read_text() == "end\n"
     with pytest.raises(AssertionError, match="simulated"):  # with --force it gets to work
         main(SMALL + ["--out", str(out), "--force"])
+
+
+def test_what_an_earlier_run_left_must_match_or_be_discarded(checked_only, capsys):
+    # saved data or an EM checkpoint made with other settings is an error naming the flag,
+    # found before anything is simulated; --no-resume starts over
+    from dcob_jax.bf.checkpoint import save_motion_data
+    from dcob_jax.bf.command import main
+    from dcob_jax.bf.random_motion import MotionData
+
+    out = checked_only / "o"
+    out.mkdir()
+    z = np.zeros((3, 2))
+    data = MotionData(z, z, z, z, z, z, np.arange(2), np.arange(1))
+    ident = {"preset": "paper", "seed": 0, "episodes": 8, "seconds": 2.0, "keep_every": 2,
+             "val_fraction": 0.1, "engine": "mjx", "batch": 8}
+    save_motion_data(str(out / "humanoid_bf_paper_data.npz"), data, {"identity": ident,
+                                                                    "info": {}})
+    assert main(SMALL + ["--out", str(out)]) == 2
+    line = _one_error_line(capsys, "--out: ")
+    assert "--seconds 2.0 there, 1.0 now" in line and "--no-resume" in line
+    with pytest.raises(AssertionError, match="simulated"):  # --no-resume gets to work
+        main(SMALL + ["--out", str(out), "--no-resume"])
+    # a checkpoint of other data (the data file was replaced) is refused too
+    from dcob_jax.bf import checkpoint
+
+    save_motion_data(str(out / "humanoid_bf_paper_data.npz"), data,
+                     {"identity": dict(ident, seconds=1.0), "info": {}})
+    checkpoint._write(str(out / "humanoid_bf_paper.ckpt.npz"), {}, {
+        "identity": dict(ident, seconds=1.0, units=4, max_iter=1000, chunk_size=None),
+        "data_sha256": "0" * 64}, compressed=True)
+    assert main(SMALL + ["--out", str(out)]) == 2
+    assert "is a fit of other data" in _one_error_line(capsys, "--out: ")
+    (out / "humanoid_bf_paper_data.npz").unlink()
+    (out / "humanoid_bf_paper.ckpt.npz").write_bytes(b"not a checkpoint")
+    assert main(SMALL + ["--out", str(out)]) == 2
+    assert "cannot be read" in _one_error_line(capsys, "--out: ")
 
 
 def test_out_is_a_file_or_under_a_file(checked_only, capsys):

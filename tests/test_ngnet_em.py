@@ -494,6 +494,43 @@ def test_fit_is_deterministic(fitted, mixture):
     assert diag["divide_sig2"] == diag2["divide_sig2"]
 
 
+def test_fit_resumes_bit_for_bit_from_any_saved_state(fitted, mixture, tmp_path):
+    # a fit stopped after any EM iteration and resumed from its FitState (through the file the
+    # command writes) returns exactly the uninterrupted fit: units, every phase's Q and L, and
+    # the same deletions, divisions and threshold
+    from dcob_jax.bf.checkpoint import load_fit_state, save_fit_state
+
+    x, u, y = mixture
+    ng, diag = fitted
+    states = []
+    fit(x, u, y, on_state=states.append, **FIT_KW)
+    assert len(states) == sum(diag["iterations"])
+    assert [s.phase for s in states] == sorted(s.phase for s in states)
+    assert states[-1].converged and states[-1].phase == 3
+    picks = {1, len(states) // 3, diag["iterations"][0] - 1, diag["iterations"][0],
+             len(states) - 2, len(states) - 1}
+    for i in sorted(picks):
+        path = str(tmp_path / f"s{i}.npz")
+        save_fit_state(path, states[i], {"identity": {}})
+        back, _ = load_fit_state(path)
+        ng2, diag2 = fit(x, u, y, resume=back, **FIT_KW)
+        for f in ("mu", "inv_sigma", "wt", "sig2"):
+            np.testing.assert_array_equal(getattr(ng2, f), getattr(ng, f), err_msg=f"state {i}")
+        for p1, p2 in zip(diag["phases"], diag2["phases"], strict=True):
+            np.testing.assert_array_equal(p1["q"], p2["q"])
+            np.testing.assert_array_equal(p1["log_lik"], p2["log_lik"])
+        for a, b in zip(diag["deleted"] + diag["divided"], diag2["deleted"] + diag2["divided"],
+                        strict=True):
+            np.testing.assert_array_equal(a, b)
+        assert diag2["divide_sig2"] == diag["divide_sig2"]
+        assert diag2["init"]["lloyd_iterations"] == diag["init"]["lloyd_iterations"]
+    bad = states[5]._replace(units=states[5].units._replace(mu=states[5].units.mu[:, :1]))
+    with pytest.raises(ValueError, match="resume: units.mu has shape"):
+        fit(x, u, y, resume=bad, **FIT_KW)
+    with pytest.raises(ValueError, match="resume: phase 7"):
+        fit(x, u, y, resume=states[5]._replace(phase=7), **FIT_KW)
+
+
 def test_fit_divides_with_fixed_threshold(mixture):
     x, u, y = mixture
     ng, diag = fit(x, u, y, num_units=3, seed=0, min_cluster=20, chunk_size=1024, max_iter=30,

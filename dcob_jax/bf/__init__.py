@@ -12,7 +12,9 @@ One concept per module:
 * :mod:`~dcob_jax.bf.batch_em` — the data in chunks, E-step, M-step, EM and its stopping rule (§3);
 * :mod:`~dcob_jax.bf.kmeans` — the initial units by k-means++ and Lloyd (§6.4);
 * :mod:`~dcob_jax.bf.manipulation` — unit deletion and division (§4);
-* :mod:`~dcob_jax.bf.recipe` — :func:`fit`, the project's schedule (§6.5–6.6);
+* :mod:`~dcob_jax.bf.recipe` — :func:`fit`, the project's schedule (§6.5–6.6), and
+  :class:`FitState`, a fit in progress (``fit(..., on_state=…, resume=…)``);
+* :mod:`~dcob_jax.bf.checkpoint` — the data and fit-in-progress files the command resumes from;
 * :mod:`~dcob_jax.bf.acceptance` and :mod:`~dcob_jax.bf.plots` — the checks of §6.8 and figures;
 * :mod:`~dcob_jax.bf.command` — the ``dcob-ngnet-em`` command.
 
@@ -36,7 +38,8 @@ _HOMES = {
     "kmeans": ("KMEANS_ITERS", "KMeansResult", "MIN_CLUSTER", "kmeans_init", "kmeans_units"),
     "manipulation": ("DELETE_THRESHOLD", "DIVIDE_PROB", "DIVIDE_RATE", "delete_units",
                      "divide_unit", "divide_units", "division_draws"),
-    "recipe": ("DIVIDE_PERCENTILE", "ROUNDS", "default_capacity", "fit"),
+    "recipe": ("DIVIDE_PERCENTILE", "FitState", "ROUNDS", "default_capacity", "fit"),
+    "checkpoint": ("load_fit_state", "load_motion_data", "save_fit_state", "save_motion_data"),
 }
 _WHERE = {name: mod for mod, names in _HOMES.items() for name in names}
 __all__ = sorted(_WHERE)

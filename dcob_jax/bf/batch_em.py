@@ -2,9 +2,12 @@
 M-step, the EM loop and its stopping rule, exactly as the original (SkyAI ``oldngnet.cpp``).
 
 Q = Σ_t Σ_i P_it(old) ℓ_it(new) and L = Σ_t ln Σ_i exp ℓ_it are tracked per iteration; the stopping
-rule is the original's moving-average rule (§3.3). One EM iteration is one compiled call (M-step
-from the previous posteriors, then one pass over the data: E-step, L, Q and the next M-step's
-moments, :mod:`dcob_jax.bf.em_kernels`); the host loop around it checks the stopping rule.
+rule is the original's moving-average rule (§3.3). One EM iteration is two compiled calls: the
+M-step from the previous posteriors' moments, then one pass over the data (E-step, L, Q and the
+next M-step's moments, :mod:`dcob_jax.bf.em_kernels`); the host loop around them checks the
+stopping rule. Kept apart so that a run can resume exactly from its units θ_k alone
+(:class:`EMStart`): the pass at a saved θ_k gives bit for bit the moments and posteriors the
+uninterrupted run had.
 
 Float64. Every public entry point runs its JAX work inside ``jax.enable_x64(True)`` (a context
 manager; the global flag is left as it was) and returns NumPy float64 arrays.
@@ -22,8 +25,8 @@ import numpy as np
 
 from dcob_jax.bf._validate import check_xuy
 from dcob_jax.checks import check_int, check_range
-from dcob_jax.bf.em_kernels import (COV_SHIFTS, _e_pass_jit, _em_iteration, _log_joint_all,
-                                    _m_step)
+from dcob_jax.bf.em_kernels import (COV_SHIFTS, _e_pass_jit, _e_pass_prev_jit, _log_joint_all,
+                                    _m_step_jit)
 from dcob_jax.bf.units import NGnetUnits, UnitSlots, check_units, units_from_ngnet
 
 # The project's choices (§3.3, §6.3).
@@ -167,28 +170,58 @@ def _check_shift(cov_shift: str) -> bool:
     return cov_shift == "mean"
 
 
+class EMStart(NamedTuple):
+    """Where an EM phase resumes: after k ≥ 1 iterations at θ_k (``units``), with the run's
+    Q_1 … Q_k (``q``), L_0 … L_k (``log_lik``) and Q_0 (``q_before``)."""
+
+    units: UnitSlots
+    q: np.ndarray
+    log_lik: np.ndarray
+    q_before: float
+
+
 def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_shift,
-               progress=None, label="EM"):
-    """EM phase on device arrays: initial E-step, then iterations until the stopping rule."""
-    l0, q0, mom, p = _e_pass_jit(units_d, data_d, common_shift)
-    qs, ls = [], [float(l0)]
-    converged = False
+               progress=None, label="EM", start: EMStart | None = None, on_iteration=None):
+    """EM phase on device arrays: initial E-step, then iterations until the stopping rule.
+
+    ``start``: resume after its k iterations instead (``units_d`` is then ignored); the moments
+    and posteriors at θ_k are recomputed by the loop's own compiled pass, so the phase goes on
+    bit for bit as if uninterrupted. ``on_iteration(units_d, q, log_lik, q_before, converged)``
+    is called after every iteration (the caller decides what to save).
+    """
+    if start is None:
+        l0, q0, mom, p = _e_pass_jit(units_d, data_d, common_shift)
+        qs, ls, q0 = [], [float(l0)], float(q0)
+    else:
+        qs, ls, q0 = [float(v) for v in start.q], [float(v) for v in start.log_lik], \
+            float(start.q_before)
+        if not qs or len(ls) != len(qs) + 1:
+            raise ValueError(f"start: expected k >= 1 values of Q and k + 1 of L; got "
+                             f"{len(qs)} and {len(ls)}")
+        units_d = _to_device(start.units)
+        c = units_d.mu.shape[0]
+        p_any = jnp.zeros(data_d.valid.shape + (c,), units_d.mu.dtype)  # not read for P or moments
+        _, _, mom, p = _e_pass_prev_jit(units_d, data_d, p_any, common_shift)
+        del p_any
+    converged = stopping_rule(qs, mvf_size=mvf_size, precision=precision)
     t0 = time.perf_counter()
-    for it in range(max_iter):
-        units_d, mom, p, q, l_ = _em_iteration(units_d, mom, p, data_d, reg_d, common_shift)
+    k0 = len(qs)
+    while not converged and len(qs) < max_iter:
+        units_d = _m_step_jit(mom, units_d, reg_d, data_d.count)
+        l_, q, mom, p = _e_pass_prev_jit(units_d, data_d, p, common_shift)
         qs.append(float(q))
         ls.append(float(l_))
+        it = len(qs) - 1
         if not (math.isfinite(qs[-1]) and math.isfinite(ls[-1])):
             raise FloatingPointError(f"{label}: non-finite Q or L at iteration {it + 1} "
                                      f"(Q={qs[-1]}, L={ls[-1]})")
         if progress is not None and (it < 3 or (it + 1) % 25 == 0):
             progress(f"{label}: iteration {it + 1}: Q={qs[-1]:.10g} L={ls[-1]:.10g} "
-                     f"({(time.perf_counter() - t0) / (it + 1):.3g} s/iter)")
-        if stopping_rule(qs, mvf_size=mvf_size, precision=precision):
-            converged = True
-            break
-    trace = EMTrace(np.array(qs), np.array(ls), float(q0), len(qs), converged,
-                    np.asarray(mom.s0))
+                     f"({(time.perf_counter() - t0) / (it + 1 - k0):.3g} s/iter)")
+        converged = stopping_rule(qs, mvf_size=mvf_size, precision=precision)
+        if on_iteration is not None:
+            on_iteration(units_d, qs, ls, q0, converged)
+    trace = EMTrace(np.array(qs), np.array(ls), q0, len(qs), converged, np.asarray(mom.s0))
     return units_d, trace
 
 
@@ -237,9 +270,6 @@ def m_step(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_
         new = _m_step_jit(mom, units_d, jnp.asarray(reg_diag, jnp.float64), data_d.count)
         new = _to_host(new)
     return UnitSlots(*new)
-
-
-_m_step_jit = jax.jit(_m_step)
 
 
 def mean_log_likelihood(ng: NGnetUnits, x, u, y, *, s_y=None, chunk_size: int | None = None):

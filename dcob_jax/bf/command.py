@@ -14,6 +14,13 @@ algorithm with unit manipulations … Finally, we obtained 202 BFs").
 * ``humanoid_bf_<preset>_em.png`` (log-likelihood per iteration) and ``…_centres.png`` (centres on
   pairs of joint angles over the held-out states).
 
+It saves as it goes and resumes (:mod:`dcob_jax.bf.checkpoint`): the simulated data goes to
+``humanoid_bf_<preset>_data.npz`` once complete, the fit in progress to ``humanoid_bf_<preset>.ckpt.npz``
+(every ``SAVE_EVERY_S`` seconds of EM and at the end of each phase); the same command run again
+reuses the data and continues the fit bit for bit, a changed setting that would make either
+stale is an error naming the flag, and ``--no-resume`` starts over. The checkpoint is removed
+when the set is written; the data stays for later fits of the same data.
+
 An existing set is never overwritten without ``--force``; the shipped set in ``dcob_jax/data`` is
 never a default output. Every flag and the output folder are checked before anything is simulated
 (a bad one is one ``dcob-ngnet-em: error:`` line naming the flag, exit status 2). Nothing from JAX
@@ -36,6 +43,12 @@ import time
 PROG = "dcob-ngnet-em"
 DEFAULT_OUT = os.path.join("runs", "bf")
 MAX_SECONDS = 600.0
+SAVE_EVERY_S = 60.0
+# The flags whose values make a saved data file / EM checkpoint what it is (the thread count and
+# the output options are not among them). The checkpoint's identity includes the data's.
+DATA_FLAGS = ("preset", "seed", "episodes", "seconds", "keep_every", "val_fraction", "engine",
+              "batch")
+FIT_FLAGS = ("units", "max_iter", "chunk_size")
 EXTRA_HINT = "pip install 'dcob_jax[mjx]'"
 
 
@@ -88,6 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-max", type=int, default=60000, metavar="N",
                    help="training samples in --save-data at most")
     p.add_argument("--no-plots", action="store_true", help="skip the figures (no matplotlib)")
+    p.add_argument("--no-resume", action="store_true",
+                   help="start over: ignore the data and EM checkpoint a run left in --out")
     return p
 
 
@@ -215,12 +230,69 @@ def check_outputs(args) -> None:
                              f"overwrite it")
 
 
+def data_path(args) -> str:
+    return output_stem(args) + "_data.npz"
+
+
+def checkpoint_path(args) -> str:
+    return output_stem(args) + ".ckpt.npz"
+
+
+def identity(args, flags) -> dict:
+    """The values of ``flags`` (``batch`` resolved to the episodes simulated at once)."""
+    out = {f: getattr(args, f) for f in flags}
+    if "batch" in out:
+        out["batch"] = args.episodes if args.batch is None else min(args.batch, args.episodes)
+    return out
+
+
+def _stale(path: str, saved: dict, want: dict) -> None:
+    diff = [f for f in want if saved.get(f) != want[f]]
+    if diff:
+        flags = ", ".join(f"--{f.replace('_', '-')} {saved.get(f)!r} there, {want[f]!r} now"
+                          for f in diff)
+        raise UsageError(f"--out: {path} was made with other settings ({flags}); run with "
+                         f"those, pass --no-resume to start over, or choose another --out")
+
+
+def check_resume(args) -> None:
+    """Sets ``args.reuse_data`` and ``args.resume_from``: what an earlier run left in --out and
+    this run goes on from (UsageError naming the flag that differs; nothing is read with
+    ``--no-resume``)."""
+    from dcob_jax.bf.checkpoint import read_meta
+
+    args.reuse_data, args.resume_from = False, None
+    if args.no_resume:
+        return
+    for path in (data_path(args), checkpoint_path(args)):
+        if os.path.exists(path):
+            try:
+                meta = read_meta(path)
+            except (OSError, ValueError) as e:
+                raise UsageError(f"--out: {path} cannot be read ({e}); pass --no-resume to "
+                                 f"start over") from None
+            flags = DATA_FLAGS + (FIT_FLAGS if path == checkpoint_path(args) else ())
+            _stale(path, meta.get("identity", {}), identity(args, flags))
+    args.reuse_data = os.path.exists(data_path(args))
+    if os.path.exists(checkpoint_path(args)):
+        if not args.reuse_data:
+            raise UsageError(f"--out: {checkpoint_path(args)} has no data file beside it "
+                             f"({data_path(args)}); pass --no-resume to start over")
+        if read_meta(checkpoint_path(args)).get("data_sha256") != \
+                read_meta(data_path(args)).get("sha256"):
+            raise UsageError(f"--out: {checkpoint_path(args)} is a fit of other data than "
+                             f"{data_path(args)} holds; pass --no-resume to start over")
+        args.resume_from = checkpoint_path(args)
+
+
 def check_args(args) -> None:
-    """Every check, in the order: numbers, data size, simulator, outputs (which creates --out)."""
+    """Every check, in the order: numbers, data size, simulator, outputs (which creates --out),
+    what an earlier run left there."""
     check_numbers(args)
     check_data_size(args)
     check_simulator()
     check_outputs(args)
+    check_resume(args)
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,13 +329,29 @@ def run(args, argv) -> int:
     from dcob_jax.bf.random_motion import generate_data
     from dcob_jax.bf.recipe import fit
 
+    import jax
+
+    from dcob_jax.bf.checkpoint import (load_fit_state, load_motion_data, save_fit_state,
+                                        save_motion_data)
+
     stem = output_stem(args)
     say = lambda s: print(s, file=sys.stderr, flush=True)  # noqa: E731
     t0 = time.perf_counter()
-    data, data_info, _ = generate_data(args.preset, episodes=args.episodes, seconds=args.seconds,
-                                       seed=args.seed, keep_every=args.keep_every,
-                                       val_fraction=args.val_fraction, batch=args.batch,
-                                       engine=args.engine, threads=args.threads, say=say)
+    if getattr(args, "reuse_data", False):
+        data, meta_d = load_motion_data(data_path(args))
+        data_info, data_sha = meta_d["info"], meta_d["sha256"]
+        say(f"[data] reusing {data_path(args)} ({data.x.shape[0]} training samples, simulated "
+            f"in {data_info['data_seconds']:.0f} s)")
+    else:
+        data, data_info, _ = generate_data(args.preset, episodes=args.episodes,
+                                           seconds=args.seconds, seed=args.seed,
+                                           keep_every=args.keep_every,
+                                           val_fraction=args.val_fraction, batch=args.batch,
+                                           engine=args.engine, threads=args.threads, say=say)
+        data_sha = save_motion_data(data_path(args), data,
+                                    {"identity": identity(args, DATA_FLAGS), "info": data_info})
+        if os.path.exists(checkpoint_path(args)):  # --no-resume: an old fit is stale now
+            os.remove(checkpoint_path(args))
     t = data.x.shape[0]
     if args.units * MIN_CLUSTER > t or data.x_val.shape[0] == 0:
         raise UsageError(f"--units: got {args.units}; only {t} training and "
@@ -272,11 +360,34 @@ def run(args, argv) -> int:
                          f"lower --units or simulate more")
     if args.save_data:
         _save_subsample(args, data)
+    backend = jax.default_backend()
+    resume, resumed, em_before = None, [], 0.0
+    if getattr(args, "resume_from", None):
+        resume, meta_c = load_fit_state(args.resume_from)
+        resumed, em_before = meta_c.get("resumed", []), meta_c.get("em_seconds", 0.0)
+        resumed = resumed + [{"phase": resume.phase, "iteration": len(resume.q),
+                              "saved_on": meta_c.get("backend"), "resumed_on": backend}]
+        if meta_c.get("backend") != backend:
+            say(f"[em] the checkpoint was made on {meta_c.get('backend')}, this run is on "
+                f"{backend}: the fit goes on exactly from θ, but its rounding from here on is "
+                f"this device's (not bit for bit the uninterrupted fit's)")
     say(f"[em] {t} training samples, {args.units} units")
     t1 = time.perf_counter()
+    last = [t1]
+    ckpt_meta = {"identity": identity(args, DATA_FLAGS + FIT_FLAGS), "backend": backend,
+                 "data_sha256": data_sha, "resumed": resumed}
+
+    def on_state(state):
+        now = time.perf_counter()
+        if state.converged or now - last[0] >= SAVE_EVERY_S:
+            save_fit_state(checkpoint_path(args), state,
+                           dict(ckpt_meta, em_seconds=em_before + now - t1))
+            last[0] = now
+
     units, diag = fit(data.x, data.u, data.y, num_units=args.units, seed=args.seed,
-                      max_iter=args.max_iter, chunk_size=args.chunk_size, progress=say)
-    em_s = time.perf_counter() - t1
+                      max_iter=args.max_iter, chunk_size=args.chunk_size, progress=say,
+                      resume=resume, on_state=on_state)
+    em_s = em_before + time.perf_counter() - t1
     diag["train_samples"] = int(t)
     save_ngnet(stem + ".dat", units)
     with open(stem + ".dat", "rb") as f:
@@ -295,7 +406,9 @@ def run(args, argv) -> int:
         units_final=int(units.mu.shape[0]), em_seconds=em_s, total_seconds=time.perf_counter() - t0,
         train_log_lik_per_sample=float(diag["log_lik_per_sample"]),
         val_log_lik_per_sample=float(val_ll),
-        em=dict((k, v) for k, v in diag.items() if k not in ("sigma",)), checks=checks)
+        em=dict((k, v) for k, v in diag.items() if k not in ("sigma",)), checks=checks,
+        data_file=data_path(args), data_sha256=data_sha, data_reused=bool(getattr(args, "reuse_data", False)),
+        resumed=resumed)
     from dcob_jax.results.io import environment_info, json_default
 
     meta["environment"] = environment_info()
@@ -306,6 +419,8 @@ def run(args, argv) -> int:
 
         plot_em(diag, stem + "_em.png")
         plot_centres(units.mu, data.x_val, stem + "_centres.png")
+    if os.path.exists(checkpoint_path(args)):
+        os.remove(checkpoint_path(args))
     say(f"[done] {units.mu.shape[0]} units → {stem}.dat (sha256 {sha[:12]}…), "
         f"train/val log-lik per sample {meta['train_log_lik_per_sample']:.3f}/{val_ll:.3f}, "
         f"coverage {checks['coverage_max_phi_gt_0p5']:.2f}, {meta['total_seconds']:.0f} s")
@@ -331,9 +446,26 @@ def main(argv=None) -> int:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; the BF set was not (completely) written — run the same "
-              f"command with --force to start over", file=sys.stderr)
+        print(f"{PROG}: interrupted; the BF set was not (completely) written — "
+              f"{_where_it_stopped(args)}", file=sys.stderr)
         return 130
+
+
+def _where_it_stopped(args) -> str:
+    """What a rerun of the same command goes on from, for the interrupt message."""
+    try:
+        if os.path.exists(checkpoint_path(args)):
+            from dcob_jax.bf.checkpoint import read_meta
+
+            m = read_meta(checkpoint_path(args))
+            what = "EM phase 0" if m["phase"] == 0 else f"EM round {m['phase']}"
+            return (f"the same command resumes the fit from {checkpoint_path(args)} "
+                    f"({what}, saved after its iteration {m['iteration']})")
+        if os.path.exists(data_path(args)):
+            return f"the same command reuses the simulated data in {data_path(args)}"
+    except (OSError, ValueError, KeyError):
+        pass
+    return "run the same command again (with --force if the set's files exist) to start over"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -225,11 +225,17 @@ def _e_pass_jit(units, data, common_shift=False):
 
 
 @partial(jax.jit, static_argnames="common_shift")
-def _em_iteration(units, mom, p_prev, data, reg_diag, common_shift=False):
-    """One EM iteration: θ_k = M-step(P_{k−1}); E-step at θ_k; Q_k = Σ P_{k−1} ℓ(θ_k); L_k."""
-    units = _m_step(mom, units, reg_diag, data.count)
-    l_tot, q_tot, mom, p = _e_pass(units, data, p_prev, common_shift)
-    return units, mom, p, q_tot, l_tot
+def _e_pass_prev_jit(units, data, p_prev, common_shift=False):
+    """The E-pass of an EM iteration: at θ_k, with Q_k = Σ P_{k−1} ℓ(θ_k) from ``p_prev``.
+
+    Its L, moments and P do not read ``p_prev``, so calling it again at a saved θ_k (with any
+    ``p_prev`` of the right shape) gives bit for bit the moments and posteriors the uninterrupted
+    run had there: what an exact resume needs (:func:`dcob_jax.bf.batch_em._em_device`).
+    """
+    return _e_pass(units, data, p_prev, common_shift)
+
+
+_m_step_jit = jax.jit(_m_step)
 
 
 @jax.jit
