@@ -115,6 +115,9 @@ owed)
   s knobs
   timeout ${T_KNOBS:-100} python3 -m benchmarks.humanoid_throughput knobs --batch 1024 --ticks 20 --repeats 2 \
     --variants dt_0.5ms_newton_it4_ls4,floor_only_dt_1ms,cg --out "$OUT/humanoid_knobs_gpu.jsonl" 2>&1 | WIDTH=160 quiet
+  s "EM iteration at the spec's data size"
+  timeout ${T_EM:-90} python3 -m benchmarks.ngnet_em --samples 50000,460800 \
+    --out "$OUT/ngnet_em_gpu.jsonl" 2>&1 | WIDTH=300 quiet
   ;;
 parts)
   task=${2:?task}; shift 2
