@@ -524,6 +524,13 @@ def test_fit_resumes_bit_for_bit_from_any_saved_state(fitted, mixture, tmp_path)
             np.testing.assert_array_equal(a, b)
         assert diag2["divide_sig2"] == diag["divide_sig2"]
         assert diag2["init"]["lloyd_iterations"] == diag["init"]["lloyd_iterations"]
+    # throttled: only each phase's last iteration (θ goes to the host only then)
+    ends = []
+    fit(x, u, y, on_state=ends.append, state_every_s=1e9, **FIT_KW)
+    assert [(s.phase, len(s.q)) for s in ends] == [(r, n) for r, n in enumerate(diag["iterations"])]
+    np.testing.assert_array_equal(ends[-1].units.mu, states[-1].units.mu)
+    with pytest.raises(ValueError, match="state_every_s"):
+        fit(x, u, y, state_every_s=-1.0, **FIT_KW)
     bad = states[5]._replace(units=states[5].units._replace(mu=states[5].units.mu[:, :1]))
     with pytest.raises(ValueError, match="resume: units.mu has shape"):
         fit(x, u, y, resume=bad, **FIT_KW)

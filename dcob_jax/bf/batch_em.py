@@ -171,10 +171,9 @@ def _check_shift(cov_shift: str) -> bool:
 
 
 class EMStart(NamedTuple):
-    """Where an EM phase resumes: after k ≥ 1 iterations at θ_k (``units``), with the run's
-    Q_1 … Q_k (``q``), L_0 … L_k (``log_lik``) and Q_0 (``q_before``)."""
+    """Where an EM phase resumes: after k ≥ 1 iterations (at the θ_k passed beside it), with the
+    run's Q_1 … Q_k (``q``), L_0 … L_k (``log_lik``) and Q_0 (``q_before``)."""
 
-    units: UnitSlots
     q: np.ndarray
     log_lik: np.ndarray
     q_before: float
@@ -184,10 +183,10 @@ def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_
                progress=None, label="EM", start: EMStart | None = None, on_iteration=None):
     """EM phase on device arrays: initial E-step, then iterations until the stopping rule.
 
-    ``start``: resume after its k iterations instead (``units_d`` is then ignored); the moments
-    and posteriors at θ_k are recomputed by the loop's own compiled pass, so the phase goes on
-    bit for bit as if uninterrupted. ``on_iteration(units_d, q, log_lik, q_before, converged)``
-    is called after every iteration (the caller decides what to save).
+    ``start``: resume after its k iterations instead, ``units_d`` being θ_k; the moments and
+    posteriors at θ_k are recomputed by the loop's own compiled pass, so the phase goes on bit
+    for bit as if uninterrupted. ``on_iteration(units_d, q, log_lik, q_before, converged)`` is
+    called after every iteration (the caller decides whether to copy anything to the host).
     """
     if start is None:
         l0, q0, mom, p = _e_pass_jit(units_d, data_d, common_shift)
@@ -198,7 +197,6 @@ def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_
         if not qs or len(ls) != len(qs) + 1:
             raise ValueError(f"start: expected k >= 1 values of Q and k + 1 of L; got "
                              f"{len(qs)} and {len(ls)}")
-        units_d = _to_device(start.units)
         c = units_d.mu.shape[0]
         p_any = jnp.zeros(data_d.valid.shape + (c,), units_d.mu.dtype)  # not read for P or moments
         _, _, mom, p = _e_pass_prev_jit(units_d, data_d, p_any, common_shift)

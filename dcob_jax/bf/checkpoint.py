@@ -16,12 +16,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 
 import numpy as np
 
 from dcob_jax.bf.random_motion import MotionData
 from dcob_jax.bf.units import UnitSlots
+from dcob_jax.results.io import atomic_savez
 
 _UNIT_FIELDS = UnitSlots._fields
 # The finished-phase diagnostics whose values are arrays (JSON keeps them as lists).
@@ -29,14 +29,13 @@ _ARRAY_KEYS_PHASE = ("q", "log_lik")
 
 
 def _write(path: str, arrays: dict, meta: dict, compressed: bool) -> None:
-    tmp = path + ".tmp"
-    arrays = dict(arrays, meta=np.asarray(json.dumps(meta, default=_json_default)))
-    with open(tmp, "wb") as f:
-        (np.savez_compressed if compressed else np.savez)(f, **arrays)
-    os.replace(tmp, path)
+    atomic_savez(path, dict(arrays, meta=np.asarray(json.dumps(meta, default=_json_default))),
+                 compressed=compressed)
 
 
 def _json_default(o):
+    # unlike results.io.json_default, no str() fallback: a state that does not round-trip
+    # exactly must fail here, not resume from a string
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, np.integer):

@@ -373,20 +373,16 @@ def run(args, argv) -> int:
                 f"this device's (not bit for bit the uninterrupted fit's)")
     say(f"[em] {t} training samples, {args.units} units")
     t1 = time.perf_counter()
-    last = [t1]
     ckpt_meta = {"identity": identity(args, DATA_FLAGS + FIT_FLAGS), "backend": backend,
                  "data_sha256": data_sha, "resumed": resumed}
 
     def on_state(state):
-        now = time.perf_counter()
-        if state.converged or now - last[0] >= SAVE_EVERY_S:
-            save_fit_state(checkpoint_path(args), state,
-                           dict(ckpt_meta, em_seconds=em_before + now - t1))
-            last[0] = now
+        save_fit_state(checkpoint_path(args), state,
+                       dict(ckpt_meta, em_seconds=em_before + time.perf_counter() - t1))
 
     units, diag = fit(data.x, data.u, data.y, num_units=args.units, seed=args.seed,
                       max_iter=args.max_iter, chunk_size=args.chunk_size, progress=say,
-                      resume=resume, on_state=on_state)
+                      resume=resume, on_state=on_state, state_every_s=SAVE_EVERY_S)
     em_s = em_before + time.perf_counter() - t1
     diag["train_samples"] = int(t)
     save_ngnet(stem + ".dat", units)

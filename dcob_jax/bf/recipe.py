@@ -74,7 +74,8 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
         delete_threshold: float = DELETE_THRESHOLD, kmeans_iters: int = KMEANS_ITERS,
         min_cluster: int = MIN_CLUSTER, chunk_size: int | None = None, cov_shift: str = "unit",
         progress: Callable[[str], None] | None = None, resume: FitState | None = None,
-        on_state: Callable[[FitState], None] | None = None) -> tuple[NGnetUnits, dict]:
+        on_state: Callable[[FitState], None] | None = None,
+        state_every_s: float = 0.0) -> tuple[NGnetUnits, dict]:
     """Fit an NGnet to (x, u, y) with the project's recipe (§6.3–6.6).
 
     x (T, N) raw state, u (T, U) or None, y (T, D). y is divided per coordinate by its standard
@@ -93,7 +94,9 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
     (final M), ``s_y``, ``reg_scale``, ``reg_diag``, ``seed``, ``capacity``, ``init`` (k-means
     summary), ``sigma`` (M, N, N), ``log_lik_per_sample``, ``cov_shift``.
 
-    ``on_state``: called with a :class:`FitState` after every EM iteration. ``resume``: a state
+    ``on_state``: called with a :class:`FitState` after an EM iteration when ``state_every_s``
+    seconds have passed since the last call (0: after every iteration) and always after a
+    phase's last iteration; θ is copied to the host only then. ``resume``: a state
     from a fit of the same data and settings; the fit goes on from it (no k-means) and returns
     bit for bit what the uninterrupted fit returns (phase seconds add up across the two runs).
     """
@@ -114,6 +117,7 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
     divide_percentile = check_range("divide_percentile", divide_percentile, 0.0, 100.0)
     divide_prob = check_range("divide_prob", divide_prob, 0.0, 1.0)
     delete_threshold = check_range("delete_threshold", delete_threshold, 0.0, None)
+    state_every_s = check_range("state_every_s", state_every_s, 0.0, None)
     std_y = y.std(axis=0)
     s_y = np.where(std_y > 0, std_y, 1.0)
     data = prepare_data(x, u, y / s_y, chunk_size=chunk_size)
@@ -148,11 +152,12 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
                          if key_ in resume.done})
             units = resume.units
             first, seconds0 = resume.phase, resume.phase_seconds
-            start = EMStart(resume.units, resume.q, resume.log_lik, resume.q_before)
+            start = EMStart(resume.q, resume.log_lik, resume.q_before)
             say(f"resuming EM {'phase 0' if first == 0 else f'round {first}'} after "
                 f"{len(resume.q)} iterations (M={resume.units.num_active})")
         data_d = _to_device(data)
         reg_d = jnp.asarray(reg)
+        last_state = [time.perf_counter()]  # when on_state was last called
 
         def phase(units_h, r, start, seconds0):
             label = "EM phase 0" if r == 0 else f"EM round {r}"
@@ -162,9 +167,12 @@ def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = 
                 done = {key_: _copied(diag[key_]) for key_ in DONE_KEYS if key_ in diag}
 
                 def hook(units_d, qs, ls, q0, converged):
-                    on_state(FitState(r, UnitSlots(*_to_host(units_d)), np.array(qs),
-                                      np.array(ls), q0, converged,
-                                      seconds0 + time.perf_counter() - t_ph, done))
+                    now = time.perf_counter()
+                    if converged or len(qs) >= max_iter or now - last_state[0] >= state_every_s:
+                        on_state(FitState(r, UnitSlots(*_to_host(units_d)), np.array(qs),
+                                          np.array(ls), q0, converged, seconds0 + now - t_ph,
+                                          done))
+                        last_state[0] = now
 
             units_d, trace = _em_device(_to_device(units_h), data_d, reg_d, max_iter=max_iter,
                                         mvf_size=mvf_size, precision=precision,

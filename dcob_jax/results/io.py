@@ -57,10 +57,10 @@ def load_result(path: str) -> RunResult:
     return res
 
 
-def atomic_savez(path: str, arrays: dict) -> None:
+def atomic_savez(path: str, arrays: dict, compressed: bool = True) -> None:
     tmp = path + ".tmp"
     with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+        (np.savez_compressed if compressed else np.savez)(f, **arrays)
     os.replace(tmp, path)
 
 
