@@ -35,6 +35,8 @@ import numpy as np
 
 from benchmarks.common import compile_aot, emit, time_call
 
+from dcob_jax.cli_common import _cpu_list, pin_cpus
+
 from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import env as henv
 from dcob_jax.humanoid import model as hm
@@ -157,6 +159,7 @@ def inflight(args):
         decisions = _decisions(st) - d0
         finished = int((np.asarray(st.learner.n_eps) >= budget).sum())
         emit(dict(bench="humanoid_inflight", engine=args.backend, threads=args.threads,
+                  cpus=args.cpus, concurrent_processes=args.concurrent,
                   physics_dt=cfg.physics_dt, self_collision=cfg.self_collision,
                   solver_iterations=cfg.solver_iterations,
                   learners=w, episodes_in_flight=e, worlds=w * e, decision_form=exp.program.decisions,
@@ -313,8 +316,13 @@ def main():
                    help="run time per E after its compile (inflight)")
     p.add_argument("--total-s", type=float, default=1e9,
                    help="start no further E after this many seconds (inflight)")
+    p.add_argument("--cpus", type=_cpu_list, default=None,
+                   help="run on these CPUs only, e.g. 0 or 2-3 (Linux; recorded as cpus)")
+    p.add_argument("--concurrent", type=int, default=1,
+                   help="inflight: how many such processes the caller started together (recorded)")
     p.add_argument("--out", default=None)
     args = p.parse_args()
+    pin_cpus(args.cpus)  # before JAX starts its CPU backend (it sizes its thread pool to the CPUs)
     selected_knobs(args.variants)  # a misspelt tag fails here, before any compile
     if args.what in ("inflight", "memory"):
         [int(x) for x in args.e.split(",")]  # a malformed --e fails before any compile

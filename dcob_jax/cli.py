@@ -22,8 +22,8 @@ import sys
 import time
 import zipfile
 
-from dcob_jax.cli_common import (UsageError, _devices, _file_stem, _Formatter, _int_at_least, _seed_list,
-                                 _Parser, check_out_dir, import_mjx, quiet_warp)
+from dcob_jax.cli_common import (UsageError, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
+                                 _seed_list, _Parser, check_out_dir, import_mjx, pin_cpus, quiet_warp)
 
 
 # library parameter names -> the flag a user typed
@@ -227,7 +227,9 @@ def _humanoid_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="mjx", choices=("mjx", "native"),
                    help="physics: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
     p.add_argument("--threads", type=_int_at_least(1), default=None, metavar="N",
-                   help="native backend: CPU threads for the physics (default: all cores)")
+                   help="native backend: CPU threads for the physics (default: the CPUs it may use)")
+    p.add_argument("--cpus", type=_cpu_list, default=None, metavar="LIST",
+                   help="run on these CPUs only (Linux), e.g. 0 or 2-3: one part per core")
     p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
                    help="episodes each learner runs at once (1: the paper's algorithm)")
     p.add_argument("--long-run", action="store_true",
@@ -272,8 +274,16 @@ def _init_from_parts(args, out: str) -> list | None:
     return parts
 
 
+def _usable_cpus() -> int:
+    """The CPUs this process may run on (``--cpus``, ``taskset``), else all of the machine's."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
 def _humanoid(args) -> int:
     overrides = _parse_overrides(args.set)
+    pin_cpus(args.cpus)  # before JAX starts its CPU backend, which sizes its pool to the CPUs
     _cpu_numerics()
     import_mjx()  # a missing extra is one line, before anything else
     from dcob_jax.experiments import (HUMANOID_ACTION_SETS, default_humanoid_bf, humanoid_action_sets,
@@ -283,7 +293,7 @@ def _humanoid(args) -> int:
     names = HUMANOID_ACTION_SETS if args.action_sets is None else args.action_sets.split(",")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise UsageError(f"--max-minutes: got {args.max_minutes}; expected a positive number")
-    threads = args.threads or os.cpu_count() or 1
+    threads = args.threads or _usable_cpus()
     try:
         cfg = humanoid_config(args.task, args.preset, **{**(LONG_RUN if args.long_run else {}),
                                                           **overrides})
@@ -315,6 +325,7 @@ def _humanoid(args) -> int:
     t0 = time.perf_counter()
     print(f"[{args.task}] {len(names) * len(args.seeds)} learners, "
           f"backend {args.backend}" + (f" ({threads} threads)" if args.backend == "native" else "")
+          + (f", on CPUs {args.cpus}" if args.cpus else "")
           + f", E = {args.episodes_in_flight}, {decisions} decisions, physics {cfg.physics_dt * 1e3:g} ms, "
           f"contacts {cfg.self_collision}, Newton {cfg.solver_iterations}/{cfg.ls_iterations}",
           file=sys.stderr, flush=True)

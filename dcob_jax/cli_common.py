@@ -1,6 +1,6 @@
 """What the command-line tools share: one-line usage errors (:class:`UsageError`, the parser),
-the help layout, the argument types, the output-folder check and the quiet MJX import. Imports
-nothing heavy (``--help`` stays fast)."""
+the help layout, the argument types, the output-folder check, CPU pinning and the quiet MJX
+import. Imports nothing heavy (``--help`` stays fast)."""
 
 from __future__ import annotations
 
@@ -50,6 +50,22 @@ def _int_at_least(lo: int):
     return parse
 
 
+def _int_ranges(text: str, hint: str, noun: str) -> list[int]:
+    """'5,6,7', '5-9' (both ends included) or a mix ('0-2,7') as a list of distinct integers."""
+    out: list[int] = []
+    for part in text.strip().split(","):
+        lo, sep, hi = part.strip().partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise argparse.ArgumentTypeError(f"got {text!r}; {hint}")
+        a, b = int(lo), int(hi) if sep else int(lo)
+        if b < a:
+            raise argparse.ArgumentTypeError(f"got {text!r}: range {part!r} is empty; {hint}")
+        out.extend(range(a, b + 1))
+    if len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"got {text!r}: a {noun} appears twice; {hint}")
+    return out
+
+
 def _seed_list(text: str) -> list[int]:
     """--seeds: a count N (seeds 0 … N−1), a list '5,6,7' or a range '5-9' (both ends included),
     or a mix of both ('0-2,7'). A figure's learners can so be split over several processes or
@@ -61,18 +77,53 @@ def _seed_list(text: str) -> list[int]:
         if n < 1:
             raise argparse.ArgumentTypeError(f"got {n}; {hint}")
         return list(range(n))
-    seeds: list[int] = []
-    for part in t.split(","):
-        lo, sep, hi = part.strip().partition("-")
-        if not lo.isdigit() or (sep and not hi.isdigit()):
-            raise argparse.ArgumentTypeError(f"got {text!r}; {hint}")
-        a, b = int(lo), int(hi) if sep else int(lo)
-        if b < a:
-            raise argparse.ArgumentTypeError(f"got {text!r}: range {part!r} is empty; {hint}")
-        seeds.extend(range(a, b + 1))
-    if len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"got {text!r}: a seed appears twice; {hint}")
-    return seeds
+    return _int_ranges(text, hint, "seed")
+
+
+def _cpu_list(text: str) -> list[int]:
+    """--cpus: CPU numbers as a list '0,2', a range '2-3' (both ends included) or a mix; a single
+    number is one CPU (not a count, unlike --seeds)."""
+    return _int_ranges(text, "expected CPU numbers like 0, 2-3 or 0,2", "CPU")
+
+
+def _compact(cpus) -> str:
+    """{0, 1, 2, 5} -> '0-2,5'."""
+    out, run = [], []
+    for c in sorted(cpus):
+        if run and c != run[-1] + 1:
+            out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+            run = []
+        run.append(c)
+    if run:
+        out.append(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]))
+    return ",".join(out)
+
+
+def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
+    """Confine this process, every thread it has and every thread it starts, to ``cpus``, before
+    JAX starts its CPU backend: XLA sizes its thread pool to the CPUs a process may run on, so a
+    process pinned to one core gets a one-thread pool. That is what one-process-per-core figure
+    parts want: unpinned, each process keeps a pool as wide as the machine and the pools of the
+    processes contend for the same cores (measured in docs/humanoid_throughput.md, "Pinning a
+    part to its core"). ``None``: leave the affinity as it is. Linux only (``taskset`` is the same
+    from outside)."""
+    if cpus is None:
+        return
+    if not hasattr(os, "sched_setaffinity"):
+        raise UsageError(f"{flag}: this platform cannot pin a process to CPUs (Linux only); "
+                         f"leave {flag} out")
+    allowed = os.sched_getaffinity(0)
+    missing = sorted(set(cpus) - allowed)
+    if missing:
+        raise UsageError(f"{flag}: got {_compact(cpus)}; CPU {_compact(missing)} is not one this "
+                         f"process may run on; allowed: {_compact(allowed)}")
+    tids = [0]
+    with contextlib.suppress(OSError):
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    for tid in tids:  # threads already started (e.g. a BLAS pool) keep their mask otherwise
+        with contextlib.suppress(OSError):  # a thread that ended meanwhile
+            os.sched_setaffinity(tid, cpus)
+    os.sched_setaffinity(0, cpus)
 
 
 def _file_stem(text: str) -> str:

@@ -137,11 +137,17 @@ parts)
       done ) &
   fi
   HUM=(python3 -c 'import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))')
+  # each part pinned to its own THREADS cores (parts i: CPUs i*THREADS …), so that XLA gives it a
+  # pool that narrow and the parts do not contend (8-15 % on the 2-core CPU, docs/humanoid_throughput.md);
+  # PIN=0, or fewer cores than the parts need, leaves them unpinned
+  nt=${THREADS:-2}; cpu=0; pin=${PIN:-1}; [ $(( $# * nt )) -le "$(nproc)" ] || pin=0
   for seeds in "$@"; do
     mkdir -p "$dir/s$seeds"
+    cpus=(); [ "$pin" = 1 ] && cpus=(--cpus "$cpu-$(( cpu + nt - 1 ))")
     JAX_PLATFORMS=cpu timeout ${T_PART:-585} "${HUM[@]}" --task "$task" --seeds "$seeds" --backend native \
-      --long-run --threads ${THREADS:-2} --slots-per-chunk ${SLOTS:-2000} --max-minutes ${MAX_MINUTES:-8} \
+      --long-run --threads $nt "${cpus[@]}" --slots-per-chunk ${SLOTS:-2000} --max-minutes ${MAX_MINUTES:-8} \
       --out "$dir/s$seeds" ${PART_ARGS:-} >> "$dir/s$seeds/log.txt" 2>&1 &
+    cpu=$(( cpu + nt ))
   done
   wait
   s "parts done"

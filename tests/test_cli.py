@@ -174,6 +174,10 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--seeds", "1,2,1"], "--seeds: got '1,2,1': a seed appears twice"),
     (["--seeds", "a-b"], "--seeds: got 'a-b'; expected a count"),
     (["--decisions", "sometimes"], "--decisions"),
+    (["--cpus", "x"], "--cpus: got 'x'; expected CPU numbers"),
+    (["--cpus", "3-1"], "--cpus: got '3-1': range '3-1' is empty"),
+    (["--cpus", "0,0"], "--cpus: got '0,0': a CPU appears twice"),
+    (["--cpus", "4096"], "--cpus: got 4096; CPU 4096 is not one this process may run on"),
 ]
 
 
@@ -287,6 +291,31 @@ def test_help_is_fast_shows_defaults_one_line_per_option(main, defaults):
     assert all(ln.startswith("  -") for ln in options), "an option's help wraps onto a second line"
 
 
+PIN = """
+import json, os
+from dcob_jax.cli_common import pin_cpus
+cpu = min(os.sched_getaffinity(0))
+pin_cpus([cpu])
+import jax.numpy as jnp
+(jnp.ones((256, 256)) @ jnp.ones((256, 256))).block_until_ready()  # starts XLA's CPU pool
+tasks = os.listdir("/proc/self/task")
+names = [open(f"/proc/self/task/{t}/comm").read().strip() for t in tasks]
+masks = sorted({tuple(sorted(os.sched_getaffinity(int(t)))) for t in tasks})
+print(json.dumps(dict(cpu=cpu, masks=masks, pool=sum("XLAEigen" in n for n in names))))
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="CPU affinity is Linux only")
+def test_pinning_confines_every_thread_and_narrows_the_xla_pool():
+    p = _python(PIN, timeout=120)
+    assert p.returncode == 0, p.stderr
+    got = json.loads(p.stdout.strip().splitlines()[-1])
+    assert got["masks"] == [[got["cpu"]]]  # every thread: those started before the pin and after
+    if got["pool"] == 0:
+        pytest.skip("this XLA names no thread 'XLAEigen'; its pool size is not visible")
+    assert got["pool"] == 1  # XLA sized its pool to the one CPU the process may use
+
+
 def test_quiet_warp_swallows_only_the_warp_lines(capsys):
     with cli_common.quiet_warp():
         print("Failed to import warp: No module named 'warp'")
@@ -333,3 +362,23 @@ def test_real_sigint_ends_with_one_line_and_the_same_command_resumes(tmp_path):
     assert p2.returncode == 0, p2.stderr
     assert json.loads((out / "nav.json").read_text())["resumed_from_chunk"] >= 1
 
+
+
+@pytest.mark.slow
+@pytest.mark.mjx
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs CPU affinity and two CPUs")
+def test_a_run_pinned_to_one_cpu_has_the_numbers_of_an_unpinned_run(tmp_path):
+    """--cpus narrows XLA's thread pool; the learners' numbers must not change with it (the
+    figure parts were restarted pinned from unpinned checkpoints)."""
+    pytest.importorskip("mujoco")
+    argv = ["--task", "crawl", "--seeds", "1", "--episodes", "4", "--backend", "native",
+            "--long-run", "--threads", "1", "--quiet"]
+    code = "import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main({}))"
+    for name, extra in (("free", []), ("pinned", ["--cpus", str(min(os.sched_getaffinity(0)))])):
+        p = _python(code.format(argv + extra + ["--out", str(tmp_path / name)]), timeout=900)
+        assert p.returncode == 0, p.stderr
+    a, b = (np.load(tmp_path / n / "crawl_theta.npz") for n in ("free", "pinned"))
+    assert np.array_equal(a["theta"], b["theta"]) and a["theta"].any()
+    a, b = (load_result(str(tmp_path / n / "crawl.npz")) for n in ("free", "pinned"))
+    assert np.array_equal(a.returns, b.returns) and np.array_equal(a.ep_len, b.ep_len)

@@ -102,6 +102,8 @@ def environment_info() -> dict:
                 devices=[f"{d.platform}:{getattr(d, 'device_kind', '?')}" for d in jax.devices()],
                 device_kind=jax.devices()[0].device_kind, cpu_count=os.cpu_count(),
                 host=platform.node())
+    if hasattr(os, "sched_getaffinity"):  # the CPUs this process may run on (taskset, --cpus)
+        info["cpus_allowed"] = len(os.sched_getaffinity(0))
     try:
         import jaxlib
 
