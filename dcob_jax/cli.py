@@ -229,7 +229,9 @@ def _humanoid_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=_int_at_least(1), default=None, metavar="N",
                    help="native backend: CPU threads for the physics (default: the CPUs it may use)")
     p.add_argument("--cpus", type=_cpu_list, default=None, metavar="LIST",
-                   help="run on these CPUs only (Linux), e.g. 0 or 2-3: one part per core")
+                   help="run on these CPUs only (Linux), e.g. 0 or 2-3 (with --parts: spread over them)")
+    p.add_argument("--parts", type=_int_at_least(1), default=1, metavar="N",
+                   help="native: N processes (seeds split), one per core, merged into --out")
     p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
                    help="episodes each learner runs at once (1: the paper's algorithm)")
     p.add_argument("--long-run", action="store_true",
@@ -303,11 +305,11 @@ def _humanoid(args) -> int:
         raise UsageError(_flag_message(e, overrides)) from None
     out = args.out or os.path.join("runs", args.task)
     check_out_dir(out)
+    if args.parts > 1:
+        return _humanoid_parts(args, out, cfg)
     part_seeds = _init_from_parts(args, out)
     _enable_compilation_cache()
     from dcob_jax.experiments import humanoid_experiment, resolve_decisions
-    from dcob_jax.plots import plot_learning_curves
-    from dcob_jax.results import summarise
 
     decisions = resolve_decisions(args.decisions)
 
@@ -334,7 +336,15 @@ def _humanoid(args) -> int:
                max_chunks=args.max_chunks, init_from=parts,
                on_chunk=None if args.quiet else
                (lambda r: print("\n" + r.line(), file=sys.stderr, flush=True)))
-    wall = time.perf_counter() - t0
+    return _report(args, out, res, time.perf_counter() - t0)
+
+
+def _report(args, out: str, res, wall: float) -> int:
+    """What a finished (or stopped) humanoid run writes and prints: the plot, the summary, the
+    paper-styled figure with its claims, and where everything is."""
+    from dcob_jax.plots import figure_report, plot_learning_curves
+    from dcob_jax.results import summarise
+
     if not res.info.get("complete", True):
         print(f"stopped after --max-minutes or --max-chunks with {int(res.completed.sum())} episodes complete; "
               f"run the same command again to continue", file=sys.stderr)
@@ -343,8 +353,6 @@ def _humanoid(args) -> int:
                                title=f"{args.task}, {args.preset} preset, mean of {len(args.seeds)} runs")
     table = _write_summary(out, args.task, f"Humanoid {args.task} ({args.preset} preset, "
                            f"{len(args.seeds)} seeds, {res.returns.shape[1]} episodes)", rows, res, wall)
-    from dcob_jax.plots import figure_report
-
     fig = figure_report(res, task=args.task, out_dir=out, stem=args.task + "_figure")
     print(table)
     for c in fig.get("claims", []):
@@ -355,6 +363,39 @@ def _humanoid(args) -> int:
           f"figure: {os.path.join(out, args.task + '_figure.png')} (and .md: claims)\n"
           f"learners: {os.path.join(out, args.task + '_theta.npz')} (dcob-replay)")
     return 0
+
+
+def _humanoid_parts(args, out: str, cfg) -> int:
+    """``--parts N``: the figure as N pinned native processes, merged into ``out``
+    (:mod:`dcob_jax.parts`)."""
+    from dcob_jax import parts as figure_parts
+    from dcob_jax.results.merge import merge_run_dirs
+
+    usable = (sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+              else list(range(os.cpu_count() or 1)))
+    plan = figure_parts.plan(args, out, usable)
+    print(f"[{args.task}] {len(plan)} parts of {len(args.seeds)} seeds, native backend, "
+          f"physics {cfg.physics_dt * 1e3:g} ms, contacts {cfg.self_collision}, Newton "
+          f"{cfg.solver_iterations}/{cfg.ls_iterations}; merged into {out}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+
+    def merge():
+        try:
+            return merge_run_dirs([p["dir"] for p in plan], args.task, out)[0]
+        except ValueError as e:
+            raise UsageError(f"--parts: merging the parts: {e}") from None
+
+    say = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    try:
+        codes = figure_parts.run_parts(_humanoid_parser(), args, out, plan, tick_s=cfg.tick_s, say=say)
+    except KeyboardInterrupt:
+        if all(os.path.isfile(os.path.join(p["dir"], args.task + ".npz")) for p in plan):
+            merge()  # what the parts saved, merged, so the figure so far can be drawn
+        raise
+    res = merge()
+    if any(c == 130 for c in codes):  # a part was interrupted from outside
+        raise KeyboardInterrupt
+    return _report(args, out, res, time.perf_counter() - t0)
 
 
 def humanoid_main(argv=None) -> int:

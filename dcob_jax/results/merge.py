@@ -141,3 +141,39 @@ def merge_learners(parts: Sequence[SavedLearners]) -> SavedLearners:
     return first._replace(theta=cat(lambda p: p.theta)[order], set_index=set_index[order],
                           seed=seed[order], hyper_index=hyper_index[order],
                           n_eps=cat(lambda p: p.n_eps)[order], path="")
+
+
+def merge_run_dirs(dirs: Sequence[str], task: str, out: str) -> tuple[RunResult, bool]:
+    """Merge the runs in the folders ``dirs`` (each a run's ``--out``: ``<task>.npz`` with its
+    ``.json``) into ``out``: ``<task>.npz`` / ``.json`` and, when every part has its learners
+    (its final ``<task>_theta.npz`` or, a part still running, its checkpoint's), ``<task>_theta.npz``.
+    Returns the merged result and whether the θ file was written. A ValueError names the part."""
+    import os
+
+    from dcob_jax.results.io import atomic_json, load_result, save_result
+    from dcob_jax.results.learners import load_theta, save_theta
+
+    results = []
+    for d in dirs:
+        path = os.path.join(d, task + ".npz")
+        if not os.path.isfile(path):
+            raise ValueError(f"{d}: no {task}.npz (is the task right?)")
+        results.append(load_result(path))
+    merged = merge_results(results, names=list(dirs))
+    thetas = []
+    for d in dirs:
+        final, ckpt = (os.path.join(d, task + s) for s in ("_theta.npz", ".ckpt.npz"))
+        thetas.append(final if os.path.isfile(final) else ckpt if os.path.isfile(ckpt) else None)
+    learners = (merge_learners([load_theta(t) for t in thetas])
+                if all(t is not None for t in thetas) else None)
+    os.makedirs(out, exist_ok=True)
+    base = os.path.join(out, task)
+    save_result(base + ".npz", merged)
+    atomic_json(base + ".json", dict(merged.info, completed_episodes=int(merged.completed.sum())))
+    if learners is not None:
+        save_theta(base + "_theta.npz", learners.theta, set_names=learners.set_names,
+                   set_index=learners.set_index, seed=learners.seed,
+                   num_actions=learners.num_actions, task=learners.task, preset=learners.preset,
+                   bf_sha256=learners.bf_sha256, hyper_index=learners.hyper_index,
+                   n_eps=learners.n_eps, config=learners.config)
+    return merged, learners is not None
