@@ -9,7 +9,7 @@ checkpoint; this process starts them, prints one progress line for the whole fig
 part saves a chunk, and merges them when they stop (:func:`dcob_jax.results.merge.merge_run_dirs`:
 exact with the native backend and gathered decisions, as a learner's numbers do not depend on the
 batch). Run the same command again to resume every part from its checkpoint; Ctrl-C stops every
-part after saving.
+part, each keeping its last saved chunk, and merges what they saved.
 """
 
 from __future__ import annotations
@@ -209,7 +209,7 @@ def _interrupt(signum, frame):
 
 def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=print) -> list[int]:
     """Start the parts, report, wait; returns their exit statuses. Ctrl-C (or SIGTERM) asks
-    every part to stop after saving (SIGINT), waits for them, and raises KeyboardInterrupt again.
+    every part to stop (SIGINT; each keeps its last saved chunk), waits for them, and raises KeyboardInterrupt again.
     The parts run in their own sessions, so a terminal's Ctrl-C reaches them only through here."""
     procs = []
     previous = signal.signal(signal.SIGTERM, _interrupt)
@@ -255,7 +255,7 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
 
 
 def _stop(procs, timeout_s: float = 120.0) -> None:
-    """Ask every running part to stop (SIGINT: each saves its last complete chunk), then wait."""
+    """Ask every running part to stop (SIGINT: each keeps its last saved chunk), then wait."""
     for pr, _ in procs:
         if pr.poll() is None:
             pr.send_signal(signal.SIGINT)
