@@ -23,7 +23,8 @@ import time
 import zipfile
 
 from dcob_jax.cli_common import (UsageError, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
-                                 _seed_list, _Parser, check_out_dir, import_mjx, pin_cpus, quiet_warp)
+                                 _seed_list, _Parser, check_out_dir, import_mjx, out_dir_lock, pin_cpus,
+                                 quiet_warp)
 
 
 # library parameter names -> the flag a user typed
@@ -181,7 +182,8 @@ def _nav(args) -> int:
     from dcob_jax.results import summarise
 
     t0 = time.perf_counter()
-    res = _run(exp, args, args.out, args.name, overrides)
+    with out_dir_lock(args.out, args.name, "dcob-nav"):
+        res = _run(exp, args, args.out, args.name, overrides)
     wall = time.perf_counter() - t0
     rows = summarise(res)
     png = plot_learning_curves(
@@ -305,8 +307,14 @@ def _humanoid(args) -> int:
         raise UsageError(_flag_message(e, overrides)) from None
     out = args.out or os.path.join("runs", args.task)
     check_out_dir(out)
-    if args.parts > 1:
-        return _humanoid_parts(args, out, cfg)
+    with out_dir_lock(out, args.task, "dcob-humanoid"):
+        if args.parts > 1:
+            return _humanoid_parts(args, out, cfg)
+        return _humanoid_one(args, out, cfg, names, overrides, threads)
+
+
+def _humanoid_one(args, out: str, cfg, names, overrides: dict, threads: int) -> int:
+    """One process running every learner of the command (its --seeds)."""
     part_seeds = _init_from_parts(args, out)
     _enable_compilation_cache()
     from dcob_jax.experiments import humanoid_experiment, resolve_decisions

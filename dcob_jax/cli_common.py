@@ -166,6 +166,36 @@ def check_out_dir(path: str, flag: str = "--out") -> None:
 
 
 @contextlib.contextmanager
+def out_dir_lock(out: str, name: str, prog: str, flag: str = "--out"):
+    """Hold ``<out>/.<name>.lock`` for the run, so that a second run writing the same results (a
+    command started twice, two parts given one folder) stops at once with one line instead of
+    both overwriting each other's checkpoints. Released when the run ends, however it ends (the
+    system drops the lock of a process that dies). Where ``fcntl`` is missing, no lock."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path = os.path.join(out, f".{name}.lock")
+    f = open(path, "a+")
+    try:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "?"
+            raise UsageError(f"{flag}: another {prog} run (pid {holder}) is writing {name} results "
+                             f"in {out!r}; wait for it to end, or give another {flag}") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"{os.getpid()}\n")
+        f.flush()
+        yield
+    finally:
+        f.close()
+
+
+@contextlib.contextmanager
 def quiet_warp():
     """Swallow the "Failed to import warp" / "Failed to import mujoco_warp" lines that
     ``mujoco.mjx`` prints on stdout at import when the optional Warp backend is absent (this

@@ -382,3 +382,24 @@ def test_a_run_pinned_to_one_cpu_has_the_numbers_of_an_unpinned_run(tmp_path):
     assert np.array_equal(a["theta"], b["theta"]) and a["theta"].any()
     a, b = (load_result(str(tmp_path / n / "crawl.npz")) for n in ("free", "pinned"))
     assert np.array_equal(a.returns, b.returns) and np.array_equal(a.ep_len, b.ep_len)
+
+
+def test_a_second_run_into_the_same_folder_stops_at_once(tmp_path, capsys):
+    """Two runs writing one folder's results would overwrite each other's checkpoints: the
+    second stops with one line naming --out and the holder's pid; the lock goes with the run."""
+    out = tmp_path / "nav"
+    out.mkdir()
+    with cli_common.out_dir_lock(str(out), "nav", "dcob-nav"):
+        assert nav_main(["--seeds", "1", "--episodes", "2", "--out", str(out), "--quiet"]) == 2
+        line = _one_error_line(capsys.readouterr().err, "dcob-nav")
+        assert f"--out: another dcob-nav run (pid {os.getpid()}) is writing nav results" in line
+        with cli_common.out_dir_lock(str(out), "other", "dcob-nav"):  # another name: its own lock
+            pass
+    assert nav_main(["--seeds", "1", "--episodes", "2", "--out", str(out), "--quiet"]) == 0
+    capsys.readouterr()
+    p = _python(f"""
+        from dcob_jax.cli_common import out_dir_lock, UsageError
+        with out_dir_lock({str(out)!r}, "nav", "dcob-nav"):
+            print("held")
+        """)
+    assert p.returncode == 0 and "held" in p.stdout, p.stderr  # released when the run ended
