@@ -435,10 +435,15 @@ def _cpu_numerics() -> None:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     _cpu_numerics()
+    from dcob_jax import cli_common
+
     try:
         check_args(args)
-        return run(args, argv)
-    except UsageError as e:
+        # one fit per set: a second run of the same set would overwrite this one's checkpoint
+        with cli_common.out_dir_lock(os.path.dirname(output_stem(args)) or ".",
+                                     os.path.basename(output_stem(args)), PROG):
+            return run(args, argv)
+    except (UsageError, cli_common.UsageError) as e:
         print(f"{PROG}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
