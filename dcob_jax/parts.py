@@ -209,9 +209,11 @@ def _interrupt(signum, frame):
 
 def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=print) -> list[int]:
     """Start the parts, report, wait; returns their exit statuses. Ctrl-C (or SIGTERM) asks
-    every part to stop (SIGINT; each keeps its last saved chunk), waits for them, and raises KeyboardInterrupt again.
-    The parts run in their own sessions, so a terminal's Ctrl-C reaches them only through here."""
+    every part to stop (SIGINT; each keeps its last saved chunk), waits for them, and raises
+    KeyboardInterrupt again. The parts run in their own sessions, so a terminal's Ctrl-C reaches
+    them only through here."""
     procs = []
+    watch = _Watch(parts, args.task, tick_s)  # what resumed parts hold before they go on
     previous = signal.signal(signal.SIGTERM, _interrupt)
     for p in parts:
         os.makedirs(p["dir"], exist_ok=True)
@@ -228,7 +230,6 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
             f"{p['threads']} thread(s)" + (f" on CPUs {_compact(p['cpus'])}" if p["cpus"] else
                                            " (unpinned: fewer CPUs than the parts need)")
             + f", log {os.path.join(p['dir'], 'log.txt')}")
-    watch = _Watch(parts, args.task, tick_s)
     try:
         while any(pr.poll() is None for pr, _ in procs):
             time.sleep(POLL_S)
