@@ -22,7 +22,7 @@ import sys
 import time
 import zipfile
 
-from dcob_jax.cli_common import (UsageError, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
+from dcob_jax.cli_common import (UsageError, _compact, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
                                  _seed_list, _Parser, check_out_dir, import_mjx, out_dir_lock, pin_cpus,
                                  quiet_warp)
 
@@ -298,6 +298,10 @@ def _humanoid(args) -> int:
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise UsageError(f"--max-minutes: got {args.max_minutes}; expected a positive number")
     threads = args.threads or _usable_cpus()
+    if args.cpus and args.parts == 1 and threads > len(args.cpus):
+        n = len(args.cpus)
+        raise UsageError(f"--threads: got {threads} with --cpus {_compact(args.cpus)} "
+                         f"({n} CPU{'s' if n > 1 else ''}); expected at most {n}")
     try:
         cfg = humanoid_config(args.task, args.preset, **{**(LONG_RUN if args.long_run else {}),
                                                           **overrides})

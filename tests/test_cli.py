@@ -178,12 +178,13 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--cpus", "3-1"], "--cpus: got '3-1': range '3-1' is empty"),
     (["--cpus", "0,0"], "--cpus: got '0,0': a CPU appears twice"),
     (["--cpus", "4096"], "--cpus: got 4096; CPU 4096 is not one this process may run on"),
+    (["--cpus", "0", "--threads", "2"], "--threads: got 2 with --cpus 0 (1 CPU); expected at most 1"),
 ]
 
 
 @pytest.mark.parametrize("argv, expected", HUMANOID_BAD_ARGS, ids=[" ".join(a) for a, _ in HUMANOID_BAD_ARGS])
 def test_humanoid_bad_flags_are_one_line(argv, expected, capsys, monkeypatch):
-    if argv[0] in ("--task", "--max-minutes"):
+    if argv[0] in ("--task", "--max-minutes") or "--threads" in argv[1:]:  # checked after the import
         pytest.importorskip("mujoco")
     import dcob_jax.experiments
     import dcob_jax.runner
