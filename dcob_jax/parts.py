@@ -207,14 +207,20 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def _default_sigint():  # in the part, before it starts Python
+    # A command started in the background of a shell script inherits SIGINT *ignored*, and a
+    # Python started so never turns SIGINT into KeyboardInterrupt: the parts would not stop.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=print) -> list[int]:
-    """Start the parts, report, wait; returns their exit statuses. Ctrl-C (or SIGTERM) asks
+    """Start the parts, report, wait; returns their exit statuses. Ctrl-C, SIGINT or SIGTERM asks
     every part to stop (SIGINT; each keeps its last saved chunk), waits for them, and raises
     KeyboardInterrupt again. The parts run in their own sessions, so a terminal's Ctrl-C reaches
     them only through here."""
     procs = []
     watch = _Watch(parts, args.task, tick_s)  # what resumed parts hold before they go on
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    previous = signal.signal(signal.SIGTERM, _interrupt), signal.signal(signal.SIGINT, _interrupt)
     for p in parts:
         os.makedirs(p["dir"], exist_ok=True)
         given = dict(seeds=seeds_flag(p["seeds"]), out=p["dir"], threads=p["threads"])
@@ -225,7 +231,8 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
         log.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(argv[3:])}\n")
         log.flush()
         procs.append((subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
-                                       stdin=subprocess.DEVNULL, start_new_session=True), log))
+                                       stdin=subprocess.DEVNULL, start_new_session=True,
+                                       preexec_fn=_default_sigint), log))
         say(f"[{args.task}] part {os.path.basename(p['dir'])}: seeds {_compact(p['seeds'])}, "
             f"{p['threads']} thread(s)" + (f" on CPUs {_compact(p['cpus'])}" if p["cpus"] else
                                            " (unpinned: fewer CPUs than the parts need)")
@@ -246,7 +253,8 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
         _stop(procs)
         raise
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
         for _, log in procs:
             log.close()
     line = watch.poll()

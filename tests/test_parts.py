@@ -110,3 +110,35 @@ def test_parts_merged_equal_the_one_process_run(tmp_path):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f), err_msg=f)
     with np.load(tmp_path / "p" / "crawl_theta.npz") as zp, np.load(tmp_path / "j" / "crawl_theta.npz") as zj:
         np.testing.assert_array_equal(zp["theta"], zj["theta"])
+
+
+@pytest.mark.mjx
+def test_a_backgrounded_parts_run_stops_on_sigterm_and_keeps_what_was_saved(tmp_path):
+    """Started as `cmd &` from a script (SIGINT ignored, inherited by every child), SIGTERM to the
+    parent still stops every part (they get SIGINT with its default restored) and the parent
+    merges what they saved; the same command then finishes the run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pytest.importorskip("mujoco")
+    out = tmp_path / "fig"
+    argv = ARGS[:] + ["--parts", "2", "--out", str(out)]
+    argv[argv.index("--episodes") + 1] = "400"
+    code = ("import signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "  # as `&` does
+            "from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))")
+    p = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    deadline = time.time() + 600
+    while not all((out / "parts" / s / "crawl.ckpt.npz").exists() for s in ("s0", "s1")):
+        assert p.poll() is None and time.time() < deadline, p.stdout.read() if p.poll() is not None else "slow"
+        time.sleep(1)
+    p.send_signal(signal.SIGTERM)
+    text = p.communicate(timeout=300)[0]
+    assert p.returncode == 130, text
+    assert "interrupted" in text
+    for s in ("s0", "s1"):  # each part stopped on its KeyboardInterrupt, not killed
+        assert "interrupted" in (out / "parts" / s / "log.txt").read_text(), s
+    merged = load_result(str(out / "crawl.npz"))  # what the parts saved, merged
+    assert not merged.info["complete"] and 0 < merged.completed.sum() < 4 * 400
