@@ -24,7 +24,7 @@ import zipfile
 
 from dcob_jax.cli_common import (UsageError, _compact, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
                                  _seed_list, _Parser, check_out_dir, import_mjx, out_dir_lock, pin_cpus,
-                                 quiet_warp)
+                                 quiet_warp, usable_cpus)
 
 
 # library parameter names -> the flag a user typed
@@ -278,13 +278,6 @@ def _init_from_parts(args, out: str) -> list | None:
     return parts
 
 
-def _usable_cpus() -> int:
-    """The CPUs this process may run on (``--cpus``, ``taskset``), else all of the machine's."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
-
-
 def _humanoid(args) -> int:
     overrides = _parse_overrides(args.set)
     pin_cpus(args.cpus)  # before JAX starts its CPU backend, which sizes its pool to the CPUs
@@ -297,7 +290,7 @@ def _humanoid(args) -> int:
     names = HUMANOID_ACTION_SETS if args.action_sets is None else args.action_sets.split(",")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise UsageError(f"--max-minutes: got {args.max_minutes}; expected a positive number")
-    threads = args.threads or _usable_cpus()
+    threads = args.threads or len(usable_cpus())
     if args.cpus and args.parts == 1 and threads > len(args.cpus):
         n = len(args.cpus)
         raise UsageError(f"--threads: got {threads} with --cpus {_compact(args.cpus)} "
@@ -383,9 +376,7 @@ def _humanoid_parts(args, out: str, cfg) -> int:
     from dcob_jax import parts as figure_parts
     from dcob_jax.results.merge import merge_run_dirs
 
-    usable = (sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
-              else list(range(os.cpu_count() or 1)))
-    plan = figure_parts.plan(args, out, usable)
+    plan = figure_parts.plan(args, out, usable_cpus())
     print(f"[{args.task}] {len(plan)} parts of {len(args.seeds)} seeds, native backend, "
           f"physics {cfg.physics_dt * 1e3:g} ms, contacts {cfg.self_collision}, Newton "
           f"{cfg.solver_iterations}/{cfg.ls_iterations}; merged into {out}", file=sys.stderr, flush=True)

@@ -99,6 +99,13 @@ def _compact(cpus) -> str:
     return ",".join(out)
 
 
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on (``--cpus``, ``taskset``), else all of the machine's."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
 def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     """Confine this process, every thread it has and every thread it starts, to ``cpus``, before
     JAX starts its CPU backend: XLA sizes its thread pool to the CPUs a process may run on, so a

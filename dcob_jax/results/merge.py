@@ -16,6 +16,7 @@ orders the learners as :func:`dcob_jax.runner.make_worlds` does (set, then setti
 
 from __future__ import annotations
 
+import os
 from typing import Sequence
 
 import numpy as np
@@ -148,8 +149,6 @@ def merge_run_dirs(dirs: Sequence[str], task: str, out: str) -> tuple[RunResult,
     ``.json``) into ``out``: ``<task>.npz`` / ``.json`` and, when every part has its learners
     (its final ``<task>_theta.npz`` or, a part still running, its checkpoint's), ``<task>_theta.npz``.
     Returns the merged result and whether the θ file was written. A ValueError names the part."""
-    import os
-
     from dcob_jax.results.io import atomic_json, load_result, save_result
     from dcob_jax.results.learners import load_theta, save_theta
 
