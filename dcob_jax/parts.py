@@ -15,6 +15,7 @@ part, each keeping its last saved chunk, and merges what they saved.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import signal
 import subprocess
@@ -24,6 +25,7 @@ import time
 import numpy as np
 
 from dcob_jax.cli_common import UsageError, _compact
+from dcob_jax.runner.progress import NATIVE_FIXED_SHARE, learner_ticks_left, tail_eta_s
 
 # flags a part gets from the parent rather than from the user's command line
 PARENT_FLAGS = ("help", "parts", "seeds", "out", "cpus", "threads", "quiet")
@@ -122,6 +124,10 @@ class _Watch:
         self.mtime = {p["dir"]: None for p in parts}
         self.state: dict = {}  # dir -> (completed per learner, set index, returns, ep_len, diverged)
         self.start_sim = {p["dir"]: 0.0 for p in parts}  # what a resumed part had already simulated
+        self.clock: dict = {}  # dir -> (chunks, total_run_s) of its last saved results
+        self.tick: dict = {}  # dir -> wall seconds per tick of its last saved chunks
+        self.running: dict = {}  # dir -> learners running when those chunks began
+        self.per_tick = (1, 1)  # task steps per tick, episodes in flight (from the parts' metadata)
         for p in parts:  # a resumed part: what it had when this command started
             got = self._load(p["dir"])
             if got is not None:
@@ -144,8 +150,27 @@ class _Watch:
         except (OSError, ValueError):
             return None
         self.names, self.budget = list(r.labels["set_names"]), int(r.returns.shape[1])
+        self._time(d)
         return m, (np.asarray(r.completed, int), np.asarray(r.labels["set_index"]),
                    np.asarray(r.returns), np.asarray(r.ep_len), np.asarray(r.diverged, bool))
+
+    def _time(self, d: str) -> None:
+        """The part's wall time per tick over the chunks saved since the last look (its JSON)."""
+        try:
+            with open(os.path.join(d, self.task + ".json")) as f:
+                meta = json.load(f)
+            now = (int(meta["chunks"]), float(meta["total_run_s"]))
+            slots = int(meta["slots_per_chunk"])
+            md = meta.get("metadata") or {}
+            self.per_tick = (int(md.get("steps_per_slot", 1)), int(md.get("episodes_in_flight", 1)))
+        except (OSError, ValueError, KeyError, TypeError):
+            return
+        before = self.clock.get(d)
+        if before is not None and now[0] > before[0] and now[1] > before[1]:
+            self.tick[d] = (now[1] - before[1]) / ((now[0] - before[0]) * slots)
+            old = self.state.get(d)
+            self.running[d] = None if old is None else int(np.sum((old[0] < self.budget) & ~old[4]))
+        self.clock[d] = now
 
     def poll(self) -> str | None:
         changed, before = False, dict(self.state)
@@ -170,7 +195,7 @@ class _Watch:
         total = {n: 0 for n in self.names}
         new_ret: dict = {n: [] for n in self.names}
         diverged = {n: 0 for n in self.names}
-        sim_new, eta = 0.0, 0.0
+        sim_new, etas = 0.0, []
         for d, st in self.state.items():
             n, si, ret, ep_len, div = st
             prev = before.get(d, (n,))[0]
@@ -182,11 +207,18 @@ class _Watch:
                 new_ret[name].extend(ret[w, prev[w]:n[w]].tolist())
             sim_d = self._sim_s(st) - self.start_sim[d]
             sim_new += sim_d
-            # this part's time left: its learners' remaining episodes at their recent lengths,
-            # at the rate it has simulated since this command started
-            tail = [ep_len[w, max(0, n[w] - 100):n[w]].mean() if n[w] else 0.0 for w in range(n.size)]
-            left = sum((self.budget - n[w]) * tail[w] for w in range(n.size) if not div[w]) * self.tick_s
-            eta = max(eta, left / (sim_d / el)) if sim_d > 0 else (eta if left == 0 else float("nan"))
+            # this part's time left: its learners' remaining ticks (remaining episodes at their
+            # recent lengths) through the tail model, from its last measured tick
+            left = learner_ticks_left(n, ep_len, self.budget, steps_per_tick=self.per_tick[0],
+                                      in_flight=self.per_tick[1], skip=div)
+            running = self.running.get(d)
+            if not np.any(left != 0):
+                etas.append(0.0)  # finished (or every learner diverged)
+            elif d in self.tick and running:
+                etas.append(tail_eta_s(left, self.tick[d], running, NATIVE_FIXED_SHARE))
+            else:
+                etas.append(float("nan"))  # no chunk timed yet since this command started
+        eta = max(etas) if etas and all(np.isfinite(etas)) else float("nan")
         sets = "  ".join(f"{k} {done[k]}/{total[k]}"
                          + (f" ({np.mean(new_ret[k]):+.2f})" if new_ret[k] else "")
                          + (f" {diverged[k]} diverged" if diverged[k] else "") for k in self.names)

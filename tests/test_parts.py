@@ -84,6 +84,7 @@ def test_parts_run_merge_and_resume(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "part s0: seeds 0, 1 thread(s)" in err and "part s1: seeds 1" in err
     assert "parts: DCOB 4/4  GRID3 4/4" in err  # the figure's own progress line
+    assert [ln for ln in err.splitlines() if ln.startswith("parts: DCOB 4/4")][-1].endswith("eta 0.0 min")
     merged = load_result(str(out / "crawl.npz"))
     assert merged.info["complete"] and merged.completed.tolist() == [2, 2, 2, 2]
     assert sorted(merged.labels["seed"].tolist()) == [0, 0, 1, 1]

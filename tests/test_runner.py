@@ -324,6 +324,8 @@ def test_max_seconds_stops_resumably_and_on_chunk_reports(small_exp, tmp_path):
     done = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
                       on_chunk=rest.append, min_batch=2)
     assert done.info["complete"] and rest[-1].episodes == rest[-1].budget
+    assert rest[-1].eta_s == 0.0 and "eta 0.0 min" in rest[-1].line()
+    assert all(np.isnan(x.eta_s) or x.eta_s >= 0 for x in reports + rest)
     whole = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2)
     assert np.array_equal(done.returns, whole.returns, equal_nan=True)
     with pytest.raises(ValueError, match="max_seconds"):
@@ -343,3 +345,38 @@ def test_fingerprint_ignores_the_thread_count_only(small_exp):
     assert fingerprint(with_threads(2), 100) == fingerprint(with_threads(16), 100)
     assert fingerprint(with_threads(2), 100) != fingerprint(with_threads(2, backend="mjx"), 100)
     assert fingerprint(with_threads(2), 100) != fingerprint(with_threads(2), 101)
+
+
+def test_tail_eta_known_values_and_a_tick_by_tick_count():
+    """The chunk line's remaining time: by hand for two learners, and equal to summing the modelled
+    tick cost tick by tick over random remaining ticks (each tick costs c0 + c1·running)."""
+    from dcob_jax.runner.progress import tail_eta_s
+
+    # 10 and 5 ticks left, a tick measured at 1 s with both running, c0 = 4·c1: 5 ticks with
+    # two learners (1 s each), then 5 with one ((4 + 1) / (4 + 2) s each)
+    assert tail_eta_s([10, 5], 1.0, 2, 4.0) == pytest.approx(5 + 5 * 5 / 6)
+    assert tail_eta_s([10, 5, 0], 1.0, 2, float("inf")) == 10.0  # every tick costs the same
+    assert tail_eta_s([0, 0], 1.0, 2, 4.0) == 0.0
+    assert np.isnan(tail_eta_s([3, np.nan], 1.0, 2, 4.0))
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 60, size=9)
+    c1 = 0.01
+    c0 = 3.0 * c1
+    n_now = int(np.sum(left > 0))
+    brute, rem = 0.0, left.copy()
+    while rem.max() > 0:
+        brute += c0 + c1 * int(np.sum(rem > 0))
+        rem = np.maximum(rem - 1, 0)
+    assert tail_eta_s(left, c0 + c1 * n_now, n_now, 3.0) == pytest.approx(brute)
+
+
+def test_learner_ticks_left_uses_each_learners_recent_lengths():
+    from dcob_jax.runner.progress import learner_ticks_left
+
+    ep_len = np.array([[10, 20, 30, 0], [4, 4, 4, 4], [5, 0, 0, 0], [0, 0, 0, 0], [8, 8, 0, 0]])
+    left = learner_ticks_left([3, 4, 1, 0, 2], ep_len, 4, recent=2, skip=np.array([0, 0, 0, 0, 1], bool))
+    # 1 episode at the mean of its last two (25); finished; 3 at 5; nothing done yet: unknown; diverged
+    np.testing.assert_array_equal(left[[0, 1, 2, 4]], [25.0, 0.0, 15.0, 0.0])
+    assert np.isnan(left[3])
+    # two task steps per tick and two episodes in flight: a quarter of the ticks
+    assert learner_ticks_left([3], ep_len[:1], 4, recent=2, steps_per_tick=2, in_flight=2)[0] == 6.25

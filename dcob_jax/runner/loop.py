@@ -28,7 +28,7 @@ from dcob_jax.learner.program import LearnerProgram, ProgramState
 from dcob_jax.results.io import RunResult, atomic_json, environment_info, save_result
 from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint, save_checkpoint
 from dcob_jax.runner.experiment import WORLD_AXIS, Experiment, Worlds
-from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress
+from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress, fixed_share_for
 
 # --------------------------------------------------------------------------------------------
 # Compiled functions
@@ -333,7 +333,8 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     chunks_written = chunks_done
     synced = True  # ``state`` holds the output of ``chunks_done`` chunks
     bar.update(int(full.learner.n_eps.sum()), chunks_done)
-    reporter = None if on_chunk is None else _ChunkReporter(w, program, full)
+    reporter = (None if on_chunk is None else
+                _ChunkReporter(w, program, full, slots_per_chunk, fixed_share_for(exp.metadata)))
 
     def save(info_now):
         nonlocal chunks_written

@@ -1,6 +1,16 @@
 """The host loop's progress display: the progress bar of :func:`dcob_jax.runner.run` and the
 per-chunk :class:`ChunkReport` (episodes per action set, the mean return of the chunk's
-episodes, simulated seconds per second, the remaining time; the campaign's progress line)."""
+episodes, simulated seconds per second, the remaining time; the campaign's progress line).
+
+The remaining time of the chunk line follows the tail of a run: learners finish at different
+times, a batch's tick gets cheaper as they do, and the last learners set the end. Each learner's
+ticks left are its remaining episodes at the mean length of its last 100, and a tick with n
+learners still running is modelled as costing c0 + c1·n, scaled from the last chunk's measured
+tick (:func:`tail_eta_s`). On the native backend finished learners stop costing physics and
+decisions, and c0 ≈ 4·c1 was measured (≈ 2 ms per tick whatever the batch plus ≈ 0.5 ms per
+learner: docs/humanoid_throughput.md, "The tail of a run"); a batched JAX program steps its
+whole (compacted) batch every tick, so there the slowest learner's ticks at the current tick
+cost are the estimate (``fixed_share`` = ∞, an upper bound where compaction shrinks the batch)."""
 
 from __future__ import annotations
 
@@ -12,6 +22,57 @@ import numpy as np
 
 from dcob_jax.learner.program import LearnerProgram
 from dcob_jax.runner.experiment import Worlds
+
+
+NATIVE_FIXED_SHARE = 4.0  # c0 / c1 of a native tick (measured; see the module docstring)
+
+
+def fixed_share_for(metadata: dict | None) -> float:
+    """c0 / c1 of a tick for a run of this metadata: measured for the native backend, ∞ otherwise."""
+    return NATIVE_FIXED_SHARE if (metadata or {}).get("backend") == "native" else float("inf")
+
+
+def learner_ticks_left(completed, ep_len, budget: int, *, steps_per_tick: int = 1,
+                       in_flight: int = 1, recent: int = 100, skip=None) -> np.ndarray:
+    """Each learner's remaining ticks: its remaining episodes at the mean length of its last
+    ``recent`` completed ones (``ep_len`` in task steps; ``in_flight`` episodes run side by side).
+
+    ``completed`` (W,) episodes done per learner, ``ep_len`` (W, budget). Learners in ``skip``
+    (bool (W,), e.g. diverged ones) and finished ones have 0 left; a learner that has completed
+    no episode yet has no estimate (NaN)."""
+    n = np.asarray(completed, int)
+    ep_len = np.asarray(ep_len)
+    left = np.zeros(n.size)
+    for w in range(n.size):
+        if n[w] >= budget or (skip is not None and skip[w]):
+            continue
+        if n[w] == 0:
+            left[w] = np.nan
+            continue
+        mean_len = float(np.mean(ep_len[w, max(0, n[w] - recent):n[w]]))
+        left[w] = (budget - n[w]) * mean_len / (steps_per_tick * in_flight)
+    return left
+
+
+def tail_eta_s(ticks_left, s_per_tick: float, n_running: int, fixed_share: float) -> float:
+    """Wall time until every learner has run its ``ticks_left``, when all unfinished learners
+    advance one tick together and a tick with k of them costs ``s_per_tick·(f + k)/(f + n_running)``
+    (f = ``fixed_share`` = c0/c1; ``s_per_tick`` was measured with ``n_running`` learners).
+
+    With the learners' remaining ticks sorted r_1 ≥ … ≥ r_m, the last r_k − r_(k+1) ticks run with
+    k learners. f = ∞: every tick costs ``s_per_tick`` (r_1 ticks). NaN where any learner's ticks
+    left are unknown."""
+    r = np.sort(np.asarray(ticks_left, float))[::-1]
+    if np.isnan(r).any() or not np.isfinite(s_per_tick):
+        return float("nan")
+    r = r[r > 0]
+    if r.size == 0:
+        return 0.0
+    if not np.isfinite(fixed_share):
+        return float(r[0] * s_per_tick)
+    k = np.arange(1, r.size + 1)
+    seg = r - np.append(r[1:], 0.0)
+    return float(np.sum(seg * s_per_tick * (fixed_share + k) / (fixed_share + max(n_running, 1))))
 
 
 class _Progress:
@@ -51,7 +112,7 @@ class ChunkReport(NamedTuple):
     diverged: dict  # action set → learners that diverged
     sim_s_per_s: float  # simulated seconds of the episodes completed in this call, per chunk second
     run_s: float  # this call's chunk time so far
-    eta_s: float  # remaining episodes at this call's episode rate (NaN before any)
+    eta_s: float  # the tail model's remaining time (:func:`tail_eta_s`; NaN before it can tell)
 
     def line(self) -> str:
         sets = "  ".join(
@@ -65,11 +126,15 @@ class ChunkReport(NamedTuple):
 
 
 class _ChunkReporter:
-    def __init__(self, worlds: Worlds, program: LearnerProgram, full):
+    def __init__(self, worlds: Worlds, program: LearnerProgram, full, slots_per_chunk: int,
+                 fixed_share: float = float("inf")):
         self.w, self.dt = worlds, float(program.task.dt)
         self.episodes = program.episodes
+        self.steps_per_tick, self.in_flight = program.steps_per_slot, program.episodes_in_flight
+        self.slots, self.fixed_share = slots_per_chunk, fixed_share
         self.n0 = full.learner.n_eps.copy()
         self.prev = full.learner.n_eps.copy()
+        self.prev_run_s = 0.0
 
     def report(self, full, chunk: int, run_s: float) -> ChunkReport:
         n = full.learner.n_eps
@@ -85,8 +150,11 @@ class _ChunkReporter:
             r = full.log.returns[sel][new[sel]]
             last[name] = float(np.mean(r)) if r.size else float("nan")
             div[name] = int(full.learner.diverged[sel].sum())
-        done_call = int((n - self.n0).sum())
-        left = int(sum(budget.values()) - sum(eps.values()))
-        eta = run_s / done_call * left if done_call > 0 else float("nan")
-        self.prev = n.copy()
+        # the last chunk's tick, measured with the learners that were running when it began
+        diverged = np.asarray(full.learner.diverged, bool)
+        running = int(np.sum((self.prev < self.episodes) & ~diverged))
+        left = learner_ticks_left(n, full.log.ep_len, self.episodes, steps_per_tick=self.steps_per_tick,
+                                  in_flight=self.in_flight, skip=diverged)
+        eta = tail_eta_s(left, (run_s - self.prev_run_s) / self.slots, running, self.fixed_share)
+        self.prev, self.prev_run_s = n.copy(), run_s
         return ChunkReport(chunk, eps, budget, last, div, sim_s / max(run_s, 1e-9), run_s, eta)
