@@ -97,7 +97,7 @@ def cmd_native(args):
 
 
 def cmd_mjx(args):
-    from humanoid_throughput import measure_bare
+    from benchmarks.humanoid_throughput import measure_bare
 
     base = humanoid_config("crawl", args.preset)
     for tag, over in grid_settings():
