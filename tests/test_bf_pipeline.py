@@ -15,19 +15,28 @@ from dcob_jax.bf import load_ngnet
 DATA = pathlib.Path(__file__).resolve().parents[1] / "dcob_jax" / "data"
 
 
-def test_shipped_bf_set_is_the_pipelines_output():
-    dat = DATA / "humanoid_bf_paper.dat"
-    meta = json.loads((DATA / "humanoid_bf_paper.json").read_text())
+# (preset, units, command prefix, kp, PD integration): the paper set from 256 × 8 s on MJX
+# (200 → 202 units), the skyai set from the spec's 256 × 20 s on the native engine (200 units)
+SHIPPED = [
+    ("paper", 202, "dcob-ngnet-em --preset paper --seed 0 --episodes 256 --seconds 8", 5.0, "implicit"),
+    ("skyai", 200, "dcob-ngnet-em --preset skyai --seed 0 --episodes 256 --seconds 20", 2.5, "explicit"),
+]
+
+
+@pytest.mark.parametrize("preset,units,command,kp,pd", SHIPPED, ids=[s[0] for s in SHIPPED])
+def test_shipped_bf_set_is_the_pipelines_output(preset, units, command, kp, pd):
+    dat = DATA / f"humanoid_bf_{preset}.dat"
+    meta = json.loads((DATA / f"humanoid_bf_{preset}.json").read_text())
     assert hashlib.sha256(dat.read_bytes()).hexdigest() == meta["sha256_dat"]
-    assert meta["command"].startswith("dcob-ngnet-em --preset paper --seed 0")
-    assert meta["data"]["physics"]["kp"] == 5.0 and meta["data"]["physics"]["pd_integration"] == "implicit"
+    assert meta["command"].startswith(command)
+    assert meta["data"]["physics"]["kp"] == kp and meta["data"]["physics"]["pd_integration"] == pd
     u = load_ngnet(dat, dim=21)
-    assert u.num_units == meta["units_final"] == 202  # the paper's 200 → 202
-    assert u.wt.shape == (202, 21, 27) and u.sig2.shape == (202,)
+    assert u.num_units == meta["units_final"] == units
+    assert u.wt.shape == (units, 21, 27) and u.sig2.shape == (units,)
     b = u.basis_set()
     eig = np.linalg.eigvalsh(b.sigma)
     assert eig.min() >= 1e-12 * 0.999 and eig.max() <= 1e12
-    z = np.load(DATA / "humanoid_bf_paper.npz")
+    z = np.load(DATA / f"humanoid_bf_{preset}.npz")
     np.testing.assert_array_equal(z["mu"], u.mu)
     assert 190 <= meta["units_final"] <= 220
     assert abs(meta["checks"]["phi_sum_max_abs_err"]) < 1e-12
@@ -36,9 +45,10 @@ def test_shipped_bf_set_is_the_pipelines_output():
 def test_default_humanoid_bf_is_the_shipped_set():
     from dcob_jax.experiments import default_humanoid_bf
 
-    assert pathlib.Path(default_humanoid_bf("paper")) == DATA / "humanoid_bf_paper.dat"
-    with pytest.raises(ValueError, match="bf: no shipped humanoid basis set for preset 'skyai'"):
-        default_humanoid_bf("skyai")
+    for preset in ("paper", "skyai"):
+        assert pathlib.Path(default_humanoid_bf(preset)) == DATA / f"humanoid_bf_{preset}.dat"
+    with pytest.raises(ValueError, match="bf: no shipped humanoid basis set for preset 'fast'"):
+        default_humanoid_bf("fast")
 
 
 def test_bad_pipeline_arguments(capsys):
