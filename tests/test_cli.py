@@ -158,6 +158,7 @@ def test_runner_errors_name_the_flag(tmp_path, capsys, monkeypatch):
     assert os.path.join(str(tmp_path), "nav.ckpt.npz") in line and "--no-resume starts over" in line
 
 
+_CPU = min(os.sched_getaffinity(0))
 HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--task", "walk"], "--task: got 'walk'"),
     (["--seeds", "0"], "--seeds: got 0"),
@@ -178,7 +179,8 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--cpus", "3-1"], "--cpus: got '3-1': range '3-1' is empty"),
     (["--cpus", "0,0"], "--cpus: got '0,0': a CPU appears twice"),
     (["--cpus", "4096"], "--cpus: got 4096; CPU 4096 is not one this process may run on"),
-    (["--cpus", "0", "--threads", "2"], "--threads: got 2 with --cpus 0 (1 CPU); expected at most 1"),
+    # a CPU this process may run on (CPU 0 need not be: e.g. under taskset -c 1)
+    (["--cpus", str(_CPU), "--threads", "2"], f"--threads: got 2 with --cpus {_CPU} (1 CPU); expected at most 1"),
 ]
 
 
