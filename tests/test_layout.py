@@ -20,6 +20,27 @@ def test_no_benchmark_edits_sys_path():
         assert not re.search(r"sys\.path\.(insert|append)|sys\.path\s*\+?=", text), name
 
 
+def test_benchmarks_import_each_other_through_the_package():
+    # a bare `from humanoid_throughput import …` works only with benchmarks/ on sys.path, and a
+    # lazy one inside a sub-command is not reached by the --help run below (it cut a GPU call)
+    bare = re.compile(r"^\s*(from|import)\s+(" + "|".join(BENCHMARKS) + r")\b", re.M)
+    for name in BENCHMARKS:
+        found = bare.findall((ROOT / "benchmarks" / f"{name}.py").read_text())
+        assert not found, (name, found)
+
+
+def test_the_tracked_tree_fits_a_gpu_call_with_the_mujoco_wheels():
+    # the device tool copies the working tree (tracked files) plus the carried .whl/ (≈ 21 MB of
+    # MuJoCo/MJX wheels) and refuses more than 64 MiB: keep the tracked files under 45 MB
+    p = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, timeout=60)
+    if p.returncode != 0:
+        pytest.skip("not a git checkout")
+    files = [f for f in p.stdout.decode().split("\0") if f]
+    total = sum((ROOT / f).stat().st_size for f in files if (ROOT / f).is_file())
+    biggest = sorted(files, key=lambda f: -(ROOT / f).stat().st_size if (ROOT / f).is_file() else 0)[:5]
+    assert total < 45e6, f"tracked files {total / 1e6:.1f} MB; the largest: {biggest}"
+
+
 @pytest.mark.parametrize("name", [n for n in BENCHMARKS if n != "common"])
 def test_benchmark_runs_as_a_module_of_the_package(name):
     if name == "humanoid_native":

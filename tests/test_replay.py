@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import pathlib
 
 import numpy as np
 import pytest
@@ -80,6 +81,31 @@ def test_save_load_round_trip(tmp_path, cfg):
     s2 = learners.load_theta(learners.save_theta(tmp_path / "b_theta.npz", kw.pop("theta"), **kw))
     assert s2.config is None and np.all(s2.n_eps == -1) and np.all(s2.hyper_index == 0)
     assert not any(p.name.endswith(".tmp.npz") for p in tmp_path.iterdir())
+
+
+def test_subset_keeps_the_chosen_sets_learners_exactly(tmp_path, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "subset_theta", pathlib.Path(__file__).resolve().parents[1] / "scripts" / "subset_theta.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    kw = _saved_kwargs()
+    theta = kw.pop("theta")
+    src = learners.save_theta(tmp_path / "run_theta.npz", theta, n_eps=[10, 11, 12, 13], **kw)
+    assert mod.main([src, str(tmp_path / "g_theta.npz"), "GRID3"]) == 0
+    s = learners.load_theta(tmp_path / "g_theta.npz")
+    assert s.set_names == ("GRID3",) and s.theta.shape == (2, 7, 3)
+    np.testing.assert_array_equal(s.theta, theta[2:])
+    np.testing.assert_array_equal(s.seed, [0, 5])
+    np.testing.assert_array_equal(s.n_eps, [12, 13])
+    np.testing.assert_array_equal(s.set_index, [0, 0])
+    assert mod.main([src, str(tmp_path / "d_theta.npz"), "DCOB"]) == 0  # padding cut to 6 rows
+    d = learners.load_theta(tmp_path / "d_theta.npz")
+    np.testing.assert_array_equal(d.theta, theta[:2, :6])
+    np.testing.assert_array_equal(d.learner_theta(1), learners.load_theta(src).learner_theta(1))
+    assert mod.main([src, str(tmp_path / "x_theta.npz"), "GRID5"]) == 2
+    assert "sets: got ['GRID5']" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("field, value, match", [
