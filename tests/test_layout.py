@@ -32,8 +32,11 @@ def test_benchmarks_import_each_other_through_the_package():
 def test_the_tracked_tree_fits_a_gpu_call_with_the_mujoco_wheels():
     # the device tool copies the working tree (tracked files) plus the carried .whl/ (≈ 21 MB of
     # MuJoCo/MJX wheels) and refuses more than 64 MiB: keep the tracked files under 45 MB
-    p = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, timeout=60)
-    if p.returncode != 0:
+    try:
+        p = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, timeout=60)
+    except FileNotFoundError:
+        pytest.skip("no git")
+    if p.returncode != 0 or not p.stdout:
         pytest.skip("not a git checkout")
     files = [f for f in p.stdout.decode().split("\0") if f]
     total = sum((ROOT / f).stat().st_size for f in files if (ROOT / f).is_file())
