@@ -1,7 +1,8 @@
 """A saved-learner file (``<stem>_theta.npz``) holding only some action sets' learners, exactly:
 each kept learner's θ rows bit for bit, its seed, episode count and setting; the padding rows
-past the kept sets' largest action count (which no kept learner reads) are dropped. For committing a figure's learners where the whole file is
-too large (Fig. 6's GRID5 learners, 3 125 actions each, are two thirds of its 15 MB).
+past the kept sets' largest action count (which no kept learner reads) are dropped. For
+committing a figure's learners where the whole file is too large (Fig. 6's GRID5 learners,
+3 125 actions each, are two thirds of its 15 MB).
 
     python scripts/subset_theta.py runs/fig6/crawl_theta.npz docs/fig6/crawl_theta.npz DCOB GRID3
 
@@ -26,8 +27,7 @@ def subset(src: str, dst: str, keep: list[str]) -> int:
     """Write the learners of the action sets ``keep`` of ``src`` to ``dst``; returns how many."""
     full = load_theta(src)
     names = [str(n) for n in full.set_names]
-    unknown = [n for n in keep if n not in names]
-    if unknown or not keep or len(set(keep)) != len(keep):
+    if not keep or len(set(keep)) != len(keep) or any(n not in names for n in keep):
         raise ValueError(f"sets: got {keep}; expected distinct names among {names}")
     ks = [names.index(n) for n in keep]
     sel = np.isin(full.set_index, ks)

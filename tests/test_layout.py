@@ -38,10 +38,9 @@ def test_the_tracked_tree_fits_a_gpu_call_with_the_mujoco_wheels():
         pytest.skip("no git")
     if p.returncode != 0 or not p.stdout:
         pytest.skip("not a git checkout")
-    files = [f for f in p.stdout.decode().split("\0") if f]
-    total = sum((ROOT / f).stat().st_size for f in files if (ROOT / f).is_file())
-    biggest = sorted(files, key=lambda f: -(ROOT / f).stat().st_size if (ROOT / f).is_file() else 0)[:5]
-    assert total < 45e6, f"tracked files {total / 1e6:.1f} MB; the largest: {biggest}"
+    size = {f: (ROOT / f).stat().st_size for f in p.stdout.decode().split("\0") if (ROOT / f).is_file()}
+    total = sum(size.values())
+    assert total < 45e6, f"tracked files {total / 1e6:.1f} MB; the largest: {sorted(size, key=size.get)[-5:]}"
 
 
 @pytest.mark.parametrize("name", [n for n in BENCHMARKS if n != "common"])
