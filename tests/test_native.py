@@ -460,7 +460,7 @@ def test_gathered_decisions_with_episodes_in_flight():
 
 
 def test_split_seeds_merge_to_the_joint_run(tmp_path):
-    """A figure split over processes by seed and merged (scripts/merge_runs.py) is the joint run,
+    """A figure split over processes by seed and merged (dcob-merge) is the joint run,
     bit for bit (native backend, gathered decisions); the merge refuses a learner twice and parts
     of another experiment, naming what differs."""
     import subprocess
@@ -477,8 +477,8 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     for i, seeds in enumerate(([1], [0])):
         runner.run(_native_experiment(seeds=seeds, **kw), out_dir=str(tmp_path / f"p{i}"),
                    name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
-    script = os.path.join(os.path.dirname(os.path.dirname(__file__)), "scripts", "merge_runs.py")
-    out = subprocess.run([sys.executable, script, "--task", "crawl", "--out", str(tmp_path / "m"),
+    script = ["-c", "import sys; from dcob_jax.merge_cli import main; sys.exit(main())"]  # dcob-merge
+    out = subprocess.run([sys.executable, *script, "--task", "crawl", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0"), str(tmp_path / "p1")], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
     merged = load_result(str(tmp_path / "m" / "crawl.npz"))
@@ -510,7 +510,7 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     assert merge_results([with_bf(p1, "/a/bf.dat", "00ff"), with_bf(p0, "/b/bf.dat", "00ff")]).returns.shape[0] == 4
     with pytest.raises(ValueError, match="metadata.bf.sha256 differs"):
         merge_results([with_bf(p1, "/a/bf.dat", "00ff"), with_bf(p0, "/a/bf.dat", "11ee")])
-    bad = subprocess.run([sys.executable, script, "--task", "jump", "--out", str(tmp_path / "m"),
+    bad = subprocess.run([sys.executable, *script, "--task", "jump", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0")], capture_output=True, text=True)
     assert bad.returncode == 2 and "no jump.npz" in bad.stderr
 
