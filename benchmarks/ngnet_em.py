@@ -25,7 +25,7 @@ import numpy as np
 
 from benchmarks.common import emit
 
-from dcob_jax.bf.batch_em import _to_device, prepare_data
+from dcob_jax.bf.batch_em import prepare_data
 from dcob_jax.bf.em_kernels import _e_pass_jit, _e_pass_prev_jit, _m_step_jit
 from dcob_jax.bf.units import make_units
 
@@ -59,7 +59,7 @@ def main(argv=None) -> None:
             units = make_units(x[rng.choice(t, c, replace=False)],
                                np.broadcast_to(np.eye(N), (c, N, N)).copy(),
                                np.zeros((c, D, N + U + 1)), np.ones(c), capacity=c)
-            ud, dd = _to_device(units), _to_device(data)
+            ud, dd = (jax.tree_util.tree_map(jnp.asarray, t) for t in (units, data))
             reg = jnp.asarray(1e-6 * x.var(axis=0))
             tc = time.perf_counter()
             _, _, mom, post = jax.block_until_ready(_e_pass_jit(ud, dd, False))

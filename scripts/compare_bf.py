@@ -1,7 +1,7 @@
 """Basis-function sets side by side: ngnet_em.md §6.8's acceptance checks and reports for each
 set's diagnostics JSON (what `dcob-ngnet-em` writes beside the .dat), as one Markdown table.
 
-    python scripts/compare_bf.py dcob_jax/data/humanoid_bf_paper.json /tmp/bf_paper/humanoid_bf_paper.json \
+    python scripts/compare_bf.py dcob_jax/data/humanoid_bf_paper.json runs/bf_paper/humanoid_bf_paper.json \
         --names "shipped (8 s)" "spec size (20 s)" [--out docs/bf_sets.md]
 
 Checks that fail their threshold are marked **fails**; the report rows have no threshold."""

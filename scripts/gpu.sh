@@ -56,31 +56,33 @@ python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 T0=$(date +%s)
 s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
 NGNET_EM=(python3 -c 'import sys; from dcob_jax.cli import ngnet_em_main; sys.exit(ngnet_em_main(sys.argv[1:]))')
+HUM=(python3 -c 'import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))')
 quiet() { grep -v "Failed to import" | cut -c1-${WIDTH:-200}; }  # MJX's warp lines; long JSON lines
 BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 
 case "$job" in
 bf)
   shift; [ $# -gt 0 ] || set -- paper
-  mkdir -p "$OUT/bf" /tmp/bf
+  mkdir -p "$OUT/bf" runs/bf  # relative: the paths recorded in the set's JSON
   for preset in "$@"; do
     s "$preset basis set (data on ${ENGINE:-native}, EM on the GPU)"
     timeout ${T_BF:-270} "${NGNET_EM[@]}" --preset "$preset" --seed 0 --episodes ${EPISODES:-256} \
       --seconds ${SECONDS_PER_EP:-20} --units ${UNITS:-200} --engine ${ENGINE:-native} \
-      --threads ${THREADS:-$(nproc)} --no-plots --out /tmp/bf \
-      --save-data "$OUT/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log_$preset.txt" 2>&1
+      --threads ${THREADS:-$(nproc)} --no-plots --out runs/bf \
+      --save-data "runs/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log_$preset.txt" 2>&1
     echo "rc=$?"; grep -v "iteration" "$OUT/bf_log_$preset.txt" | grep -v "Failed to import" | tail -12 | cut -c1-200
   done
   # the set, its metadata and (if the EM ran out of time) its checkpoint; not the full data file
   # (≈ 0.2 GB at the spec's size: regenerate it with the same command where the fit goes on)
-  find /tmp/bf -maxdepth 1 -name 'humanoid_bf_*' ! -name '*_data.npz' -exec cp {} "$OUT/bf/" \;
+  find runs/bf -maxdepth 1 -name 'humanoid_bf_*' ! -name '*_data.npz' -exec cp {} "$OUT/bf/" \;
+  cp runs/bf/random_motion_*_subsample.npz "$OUT/bf/" 2>/dev/null
   ;;
 short-runs)
   bf=${2:-$BF}
   export XLA_PYTHON_CLIENT_MEM_FRACTION=0.45  # two processes share the card
   for task in crawl jump; do
-    timeout ${T_SHORT:-200} python3 scripts/humanoid_short_runs.py --bf "$bf" --tasks $task \
-      --seeds ${SEEDS:-10} --episodes ${SHORT_EPISODES:-3} --out "$OUT/short/$task" ${SHORT_SET:-} \
+    timeout ${T_SHORT:-200} "${HUM[@]}" --task $task --bf "$bf" --seeds ${SEEDS:-10} \
+      --episodes ${SHORT_EPISODES:-3} --slots-per-chunk 500 --out "$OUT/short/$task" ${SHORT_SET:-} \
       > "$OUT/short_$task.log" 2>&1 &
   done
   wait
@@ -127,16 +129,15 @@ parts)
     # the basis sets one after the other beside the parts: data on BF_THREADS host cores (native
     # engine; the parts take one core each), EM on the GPU; the whole loop bounded by T_BF
     bf_presets=$BG_BF; [ "$bf_presets" = 1 ] && bf_presets="paper skyai"
-    for p in $bf_presets; do mkdir -p "/tmp/bf_$p"; done
+    for p in $bf_presets; do mkdir -p "runs/bf_$p"; done
     ( deadline=$(( $(date +%s) + ${T_BF:-570} ))
       for p in $bf_presets; do
         left=$(( deadline - $(date +%s) )); [ $left -gt 30 ] || break
         timeout $left "${NGNET_EM[@]}" --preset $p --seed 0 --episodes ${EPISODES:-256} --seconds ${SECONDS_PER_EP:-20} \
           --units ${UNITS:-200} --engine ${ENGINE:-native} --threads ${BF_THREADS:-4} --no-plots \
-          --out "/tmp/bf_$p" > "/tmp/bf_$p/log.txt" 2>&1
+          --out "runs/bf_$p" > "runs/bf_$p/log.txt" 2>&1
       done ) &
   fi
-  HUM=(python3 -c 'import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))')
   # each part pinned to its own THREADS cores (parts i: CPUs i*THREADS …), so that XLA gives it a
   # pool that narrow and the parts do not contend (8-15 % on the 2-core CPU, docs/humanoid_throughput.md);
   # PIN=0, or fewer cores than the parts need, leaves them unpinned
@@ -153,7 +154,7 @@ parts)
   s "parts done"
   for seeds in "$@"; do echo "seeds $seeds:"; tr '\r' '\n' < "$dir/s$seeds/log.txt" | grep -v "Failed to import" | grep -E "^\[|chunk|error|stopped" | tail -3 | cut -c1-240; done
   if [ -n "${BG_BF:-}" ]; then
-    for p in $bf_presets; do grep -v iteration "/tmp/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" --exclude='*_data.npz' -C /tmp "bf_$p"; done
+    for p in $bf_presets; do grep -v iteration "runs/bf_$p/log.txt" | tail -6 | cut -c1-240; tar czf "$OUT/bf_$p.tar.gz" --exclude='*_data.npz' -C runs "bf_$p"; done
   fi
   tar czf "/tmp/parts_$task.tar.gz" "$dir"
   if [ "$(stat -c %s "/tmp/parts_$task.tar.gz")" -gt 15000000 ]; then

@@ -15,8 +15,6 @@ import argparse
 import os
 import sys
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
 PROG = "paper_figure.py"
 STEMS = {"crawl": "fig6", "jump": "fig8", "navigation": "fig4"}
 RESULT_TASKS = {"humanoid_crawl": "crawl", "humanoid_jump": "jump", "navigation": "navigation",

@@ -8,13 +8,10 @@ of joint angles.
 import argparse
 import json
 import os
-import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from dcob_jax.bf.plots import plot_centres, plot_em  # noqa: E402
+from dcob_jax.bf.plots import plot_centres, plot_em
 
 
 def main():

@@ -13,14 +13,11 @@ is one line naming the argument, exit status 2.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-
-from dcob_jax.results.learners import load_theta, save_theta  # noqa: E402
+from dcob_jax.results.learners import load_theta, save_theta
 
 
 def subset(src: str, dst: str, keep: list[str]) -> int:

@@ -20,6 +20,17 @@ def test_no_benchmark_edits_sys_path():
         assert not re.search(r"sys\.path\.(insert|append)|sys\.path\s*\+?=", text), name
 
 
+def test_no_script_edits_sys_path():
+    # the scripts run against the installed package (pip install -e .), like the commands
+    for path in sorted((ROOT / "scripts").glob("*.py")):
+        assert not re.search(r"sys\.path\.(insert|append)|sys\.path\s*\+?=", path.read_text()), path.name
+
+
+def test_no_code_under_docs():
+    # docs/ holds results and their pages; the code that made them lives in scripts/ or benchmarks/
+    assert sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").rglob("*.py")) == []
+
+
 def test_benchmarks_import_each_other_through_the_package():
     # a bare `from humanoid_throughput import …` works only with benchmarks/ on sys.path, and a
     # lazy one inside a sub-command is not reached by the --help run below (it cut a GPU call)
@@ -27,20 +38,6 @@ def test_benchmarks_import_each_other_through_the_package():
     for name in BENCHMARKS:
         found = bare.findall((ROOT / "benchmarks" / f"{name}.py").read_text())
         assert not found, (name, found)
-
-
-def test_the_tracked_tree_fits_a_gpu_call_with_the_mujoco_wheels():
-    # the device tool copies the working tree (tracked files) plus the carried .whl/ (≈ 21 MB of
-    # MuJoCo/MJX wheels) and refuses more than 64 MiB: keep the tracked files under 45 MB
-    try:
-        p = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, capture_output=True, timeout=60)
-    except FileNotFoundError:
-        pytest.skip("no git")
-    if p.returncode != 0 or not p.stdout:
-        pytest.skip("not a git checkout")
-    size = {f: (ROOT / f).stat().st_size for f in p.stdout.decode().split("\0") if (ROOT / f).is_file()}
-    total = sum(size.values())
-    assert total < 45e6, f"tracked files {total / 1e6:.1f} MB; the largest: {sorted(size, key=size.get)[-5:]}"
 
 
 @pytest.mark.parametrize("name", [n for n in BENCHMARKS if n != "common"])

@@ -1,6 +1,6 @@
 """How the jump's episodes end, per action set: landed a jump, stood to the time limit, or fell.
 
-    python docs/fig8/outcomes.py [docs/fig8/jump.npz] [--last 500] > docs/fig8/outcomes.md
+    python scripts/jump_outcomes.py [docs/fig8/jump.npz] [--last 500] > docs/fig8/outcomes.md
 
 A jump episode ends by a fall (terminal, with the −4 fall penalty), by a landing after a jump
 (terminal: both feet down, at rest, after the jump reward was paid; spec humanoid.md §10.4) or at
