@@ -5,7 +5,7 @@ set costs on this device before one starts a fit.
     python -m benchmarks.ngnet_em --samples 460800 --out benchmarks/results/ngnet_em_gpu.jsonl
 
 The iteration the fit runs (the M-step, then the E-pass with L, Q and the next moments:
-``em_kernels._m_step_jit`` and ``_e_pass_prev_jit``), in float64, on synthetic data of the
+``em_kernels.m_step_update`` and ``e_pass_from``), in float64, on synthetic data of the
 humanoid's shape (N = D = 21 state dimensions, U = 5 controls), ``--units`` slots all active
 (220 = the paper's 200 plus the recipe's spare capacity). One JSON line per size: compile time
 apart, median seconds per iteration over ``--repeats``, the flops of the docstring of
@@ -25,8 +25,8 @@ import numpy as np
 
 from benchmarks.common import emit
 
-from dcob_jax.bf.batch_em import _to_device, prepare_data
-from dcob_jax.bf.em_kernels import _e_pass_jit, _e_pass_prev_jit, _m_step_jit
+from dcob_jax.bf.em_data import prepare_data, to_device
+from dcob_jax.bf.em_kernels import e_pass, e_pass_from, m_step_update
 from dcob_jax.bf.units import make_units
 
 N, D, U = 21, 21, 5
@@ -59,18 +59,18 @@ def main(argv=None) -> None:
             units = make_units(x[rng.choice(t, c, replace=False)],
                                np.broadcast_to(np.eye(N), (c, N, N)).copy(),
                                np.zeros((c, D, N + U + 1)), np.ones(c), capacity=c)
-            ud, dd = _to_device(units), _to_device(data)
+            ud, dd = to_device(units), to_device(data)
             reg = jnp.asarray(1e-6 * x.var(axis=0))
             tc = time.perf_counter()
-            _, _, mom, post = jax.block_until_ready(_e_pass_jit(ud, dd, False))
-            ud = _m_step_jit(mom, ud, reg, dd.count)
-            jax.block_until_ready(_e_pass_prev_jit(ud, dd, post, False))
+            _, _, mom, post = jax.block_until_ready(e_pass(ud, dd, False))
+            ud = m_step_update(mom, ud, reg, dd.count)
+            jax.block_until_ready(e_pass_from(ud, dd, post, False))
             first_s = time.perf_counter() - tc  # compiles of the three programs + one iteration
             times = []
             for _ in range(args.repeats):
                 tc = time.perf_counter()
-                ud = _m_step_jit(mom, ud, reg, dd.count)
-                _, _, mom, post = jax.block_until_ready(_e_pass_prev_jit(ud, dd, post, False))
+                ud = m_step_update(mom, ud, reg, dd.count)
+                _, _, mom, post = jax.block_until_ready(e_pass_from(ud, dd, post, False))
                 times.append(time.perf_counter() - tc)
         med = float(np.median(times))
         emit(dict(bench="ngnet_em_iteration", samples=t, units=c, chunk=int(data.x.shape[1]),

@@ -42,7 +42,7 @@ _LAZY = {
     "nearest_bf_distances": "dcob",
     "BasisSet": "ngnet", "features": "ngnet", "jittered_grid": "ngnet",
     "log_gaussians": "ngnet", "make_basis_set": "ngnet",
-    "load_ngnet": "bf.dat_format", "save_ngnet": "bf.dat_format",
+    "load_ngnet": "ngnet_file", "save_ngnet": "ngnet_file", "NGnetUnits": "ngnet_file",
     "Transition": "learner.q_lambda", "peng_q_lambda": "learner.q_lambda",
     "q_values": "learner.q_lambda", "boltzmann_sample": "learner.boltzmann",
     "step_size": "learner.schedules", "temperature": "learner.schedules",

@@ -19,7 +19,7 @@ from dcob_jax.navigation import NavConfig
 from dcob_jax.presets import humanoid_config, nav_config, to_dict
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import BasisSet, jittered_grid
-from dcob_jax.bf.dat_format import load_ngnet
+from dcob_jax.ngnet_file import load_ngnet
 from dcob_jax.runner.experiment import (DECISIONS, Experiment, check_episodes_in_flight,
                                        make_experiment)
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from dcob_jax.bf import recipe as em_mod
-from dcob_jax.bf import (EIG_MIN, default_capacity, delete_units, divide_unit, divide_units,
-                         division_draws, e_step, em, fit, kmeans_init, kmeans_units, load_ngnet,
-                         log_joint, m_step, make_units, mean_log_likelihood, prepare_data,
-                         save_ngnet, stopping_rule, to_ngnet_units)
+from dcob_jax.bf import (EIG_MIN, FitConfig, default_capacity, delete_units, divide_unit,
+                         divide_units, division_draws, e_step, em, fit, kmeans_init, kmeans_units,
+                         load_ngnet, log_joint, m_step, make_units, mean_log_likelihood,
+                         prepare_data, save_ngnet, stopping_rule, to_ngnet_units)
 from dcob_jax.bf import UnitSlots as Units
 
 # --------------------------------------------------------------------------------------------
@@ -438,13 +438,13 @@ def test_kmeans_reseeds_small_clusters():
 # fit (§6.5–6.6), the .dat round trip and determinism
 # --------------------------------------------------------------------------------------------
 
-FIT_KW = dict(num_units=4, seed=3, min_cluster=20, chunk_size=1024, max_iter=200)
+FIT = FitConfig(num_units=4, seed=3, min_cluster=20, chunk_size=1024, max_iter=200)
 
 
 @pytest.fixture(scope="module")
 def fitted(mixture):
     x, u, y = mixture
-    return fit(x, u, y, **FIT_KW)
+    return fit(x, u, y, FIT)
 
 
 def test_fit_result_and_diagnostics(fitted, mixture):
@@ -486,7 +486,7 @@ def test_fit_dat_round_trip(fitted, tmp_path):
 def test_fit_is_deterministic(fitted, mixture):
     x, u, y = mixture
     ng, diag = fitted
-    ng2, diag2 = fit(x, u, y, **FIT_KW)
+    ng2, diag2 = fit(x, u, y, FIT)
     for f in ("mu", "inv_sigma", "wt", "sig2"):
         np.testing.assert_array_equal(getattr(ng2, f), getattr(ng, f))
     for p1, p2 in zip(diag["phases"], diag2["phases"]):
@@ -503,7 +503,7 @@ def test_fit_resumes_bit_for_bit_from_any_saved_state(fitted, mixture, tmp_path)
     x, u, y = mixture
     ng, diag = fitted
     states = []
-    fit(x, u, y, on_state=states.append, **FIT_KW)
+    fit(x, u, y, FIT, on_state=states.append)
     assert len(states) == sum(diag["iterations"])
     assert [s.phase for s in states] == sorted(s.phase for s in states)
     assert states[-1].converged and states[-1].phase == 3
@@ -513,7 +513,7 @@ def test_fit_resumes_bit_for_bit_from_any_saved_state(fitted, mixture, tmp_path)
         path = str(tmp_path / f"s{i}.npz")
         save_fit_state(path, states[i], {"identity": {}})
         back, _ = load_fit_state(path)
-        ng2, diag2 = fit(x, u, y, resume=back, **FIT_KW)
+        ng2, diag2 = fit(x, u, y, FIT, resume=back)
         for f in ("mu", "inv_sigma", "wt", "sig2"):
             np.testing.assert_array_equal(getattr(ng2, f), getattr(ng, f), err_msg=f"state {i}")
         for p1, p2 in zip(diag["phases"], diag2["phases"], strict=True):
@@ -526,26 +526,26 @@ def test_fit_resumes_bit_for_bit_from_any_saved_state(fitted, mixture, tmp_path)
         assert diag2["init"]["lloyd_iterations"] == diag["init"]["lloyd_iterations"]
     # throttled: only each phase's last iteration (θ goes to the host only then)
     ends = []
-    fit(x, u, y, on_state=ends.append, state_every_s=1e9, **FIT_KW)
+    fit(x, u, y, FIT, on_state=ends.append, state_every_s=1e9)
     assert [(s.phase, len(s.q)) for s in ends] == [(r, n) for r, n in enumerate(diag["iterations"])]
     np.testing.assert_array_equal(ends[-1].units.mu, states[-1].units.mu)
     with pytest.raises(ValueError, match="state_every_s"):
-        fit(x, u, y, state_every_s=-1.0, **FIT_KW)
+        fit(x, u, y, FIT, state_every_s=-1.0)
     bad = states[5]._replace(units=states[5].units._replace(mu=states[5].units.mu[:, :1]))
     with pytest.raises(ValueError, match="resume: units.mu has shape"):
-        fit(x, u, y, resume=bad, **FIT_KW)
+        fit(x, u, y, FIT, resume=bad)
     with pytest.raises(ValueError, match="resume: phase 7"):
-        fit(x, u, y, resume=states[5]._replace(phase=7), **FIT_KW)
+        fit(x, u, y, FIT, resume=states[5]._replace(phase=7))
 
 
 def test_fit_divides_with_fixed_threshold(mixture):
     x, u, y = mixture
-    ng, diag = fit(x, u, y, num_units=3, seed=0, min_cluster=20, chunk_size=1024, max_iter=30,
-                   divide_sig2=0.0, divide_prob=1.0, rounds=1)
+    ng, diag = fit(x, u, y, FitConfig(num_units=3, seed=0, min_cluster=20, chunk_size=1024,
+                                      max_iter=30, divide_sig2=0.0, divide_prob=1.0, rounds=1))
     assert diag["divide_sig2"] == 0.0 and diag["divided"][0].size == 3 and ng.num_units == 6
     with pytest.raises(RuntimeError, match="capacity"):
-        fit(x, u, y, num_units=3, seed=0, min_cluster=20, chunk_size=1024, max_iter=5,
-            divide_sig2=0.0, divide_prob=1.0, rounds=1, capacity=4)
+        fit(x, u, y, FitConfig(num_units=3, seed=0, min_cluster=20, chunk_size=1024, max_iter=5,
+                               divide_sig2=0.0, divide_prob=1.0, rounds=1, capacity=4))
 
 
 def test_x64_flag_is_left_alone(data71):
@@ -596,10 +596,10 @@ def _bad_cases():
 def test_bad_input_names_the_parameter(name, args, kw, monkeypatch):
     def no_compile(*a, **k):  # validation must come before any traced work
         raise AssertionError("compiled before validating")
-    monkeypatch.setattr(em_mod, "_kmeans_device", no_compile)
-    monkeypatch.setattr(em_mod, "_em_device", no_compile)
+    monkeypatch.setattr(em_mod, "kmeans_on_device", no_compile)
+    monkeypatch.setattr(em_mod, "em_phase", no_compile)
     with pytest.raises(ValueError, match=rf"^{name}:"):
-        fit(*args, **kw)
+        fit(*args, FitConfig(**kw))
 
 
 def test_bad_input_lower_level():

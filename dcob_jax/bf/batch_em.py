@@ -23,38 +23,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcob_jax.bf._validate import check_xuy
+from dcob_jax.bf.em_data import (REG_SCALE, EMData, check_xuy, prepare_data, regulariser_diag,
+                                to_device, to_host, training_variance)
+from dcob_jax.bf.em_kernels import (check_cov_shift, e_pass, e_pass_from, log_joint_all,
+                                    m_step_update)
+from dcob_jax.bf.units import UnitSlots, check_units, units_from_ngnet
 from dcob_jax.checks import check_int, check_range
-from dcob_jax.bf.em_kernels import (COV_SHIFTS, _e_pass_jit, _e_pass_prev_jit, _log_joint_all,
-                                    _m_step_jit)
-from dcob_jax.bf.units import NGnetUnits, UnitSlots, check_units, units_from_ngnet
+from dcob_jax.ngnet_file import NGnetUnits
 
-# The project's choices (§3.3, §6.3).
-REG_SCALE = 1e-6
+# The project's choices (§3.3).
 MVF_SIZE = 5
 PRECISION = 1e-5
 MAX_ITER = 1000
-
-
-class EMData(NamedTuple):
-    """T samples split into chunks of B (zero-padded; ``valid`` is 1 for real samples, 0 for pads).
-
-    x: (n_chunks, B, N); xt: (n_chunks, B, K) with x̃ = [x; u; 1]; y: (n_chunks, B, D);
-    valid: (n_chunks, B) float 0/1; x_mean: (N,) mean of x; count: () T as float64. The last two
-    are computed on the host by :func:`prepare_data` (a data-wide reduction inside the compiled
-    iteration intermittently wedged XLA:CPU's thread pool, jax 0.10.2).
-    """
-
-    x: np.ndarray
-    xt: np.ndarray
-    y: np.ndarray
-    valid: np.ndarray
-    x_mean: np.ndarray
-    count: np.ndarray
-
-    @property
-    def num_samples(self) -> int:
-        return int(self.count)
 
 
 class EMTrace(NamedTuple):
@@ -76,50 +56,6 @@ class EMTrace(NamedTuple):
     sum_posterior: np.ndarray
 
 
-
-def _default_chunk() -> int:
-    return 2048 if jax.default_backend() == "cpu" else 16384
-
-
-# --------------------------------------------------------------------------------------------
-# Host-side constructors and conversions
-# --------------------------------------------------------------------------------------------
-
-
-def prepare_data(x, u, y, *, chunk_size: int | None = None) -> EMData:
-    """Validate (T, N) x, (T, U) u or None, (T, D) y and split them into zero-padded chunks.
-
-    Raises ValueError naming the parameter for non-2-D or non-numeric arrays, NaN/inf, and row
-    counts of u or y that differ from x. B = min(chunk_size, T); default chunk_size 2048 on CPU,
-    16384 on an accelerator.
-    """
-    x, u, y = check_xuy(x, u, y)
-    chunk = _default_chunk() if chunk_size is None else check_int("chunk_size", chunk_size, 1)
-    t = x.shape[0]
-    b = min(chunk, t)
-    nc = -(-t // b)
-    pad = nc * b - t
-    xt = np.concatenate([x, u, np.ones((t, 1))], axis=1)
-
-    def _chunks(a):
-        a = np.concatenate([a, np.zeros((pad,) + a.shape[1:])], axis=0)
-        return a.reshape((nc, b) + a.shape[1:])
-
-    valid = np.concatenate([np.ones(t), np.zeros(pad)])
-    return EMData(_chunks(x), _chunks(xt), _chunks(y), valid.reshape(nc, b), x.mean(axis=0),
-                  np.asarray(float(t)))
-
-
-
-def _to_host(tree):
-    return jax.tree_util.tree_map(lambda a: np.asarray(a), tree)
-
-
-def _to_device(tree):
-    return jax.tree_util.tree_map(lambda a: jnp.asarray(a), tree)
-
-
-
 def stopping_rule(q, *, mvf_size: int = MVF_SIZE, precision: float = PRECISION) -> bool:
     """The original's stopping rule (§3.3) after iteration k = len(q), q = (Q_1, …, Q_k).
 
@@ -139,7 +75,7 @@ def log_joint(units: UnitSlots, data: EMData) -> np.ndarray:
     units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
     t = data.num_samples
     with jax.enable_x64(True):
-        ell = _log_joint_all(_to_device(units), _to_device(data))
+        ell = log_joint_all(to_device(units), to_device(data))
         ell = np.asarray(ell)
     return ell.reshape(-1, ell.shape[-1])[:t]
 
@@ -149,25 +85,9 @@ def e_step(units: UnitSlots, data: EMData):
     units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
     t = data.num_samples
     with jax.enable_x64(True):
-        l_tot, q_tot, _, p = _e_pass_jit(_to_device(units), _to_device(data))
+        l_tot, q_tot, _, p = e_pass(to_device(units), to_device(data))
         p, l_tot, q_tot = np.asarray(p), float(l_tot), float(q_tot)
     return p.reshape(-1, p.shape[-1])[:t], l_tot, q_tot
-
-
-def _reg_diag(reg_scale: float, x_var: np.ndarray) -> np.ndarray:
-    return reg_scale * np.asarray(x_var, np.float64)
-
-
-def training_variance(data: EMData) -> np.ndarray:
-    """Per-coordinate variance of x over the valid samples, (N,) (the regulariser's scale, §6.3)."""
-    x = np.asarray(data.x).reshape(-1, data.x.shape[-1])[np.asarray(data.valid).reshape(-1) > 0]
-    return np.var(x, axis=0)
-
-
-def _check_shift(cov_shift: str) -> bool:
-    if cov_shift not in COV_SHIFTS:
-        raise ValueError(f"cov_shift: got {cov_shift!r}; allowed values are 'unit', 'mean'")
-    return cov_shift == "mean"
 
 
 class EMStart(NamedTuple):
@@ -179,7 +99,7 @@ class EMStart(NamedTuple):
     q_before: float
 
 
-def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_shift,
+def em_phase(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_shift,
                progress=None, label="EM", start: EMStart | None = None, on_iteration=None):
     """EM phase on device arrays: initial E-step, then iterations until the stopping rule.
 
@@ -189,7 +109,7 @@ def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_
     called after every iteration (the caller decides whether to copy anything to the host).
     """
     if start is None:
-        l0, q0, mom, p = _e_pass_jit(units_d, data_d, common_shift)
+        l0, q0, mom, p = e_pass(units_d, data_d, common_shift)
         qs, ls, q0 = [], [float(l0)], float(q0)
     else:
         qs, ls, q0 = [float(v) for v in start.q], [float(v) for v in start.log_lik], \
@@ -199,14 +119,14 @@ def _em_device(units_d, data_d, reg_d, *, max_iter, mvf_size, precision, common_
                              f"{len(qs)} and {len(ls)}")
         c = units_d.mu.shape[0]
         p_any = jnp.zeros(data_d.valid.shape + (c,), units_d.mu.dtype)  # not read for P or moments
-        _, _, mom, p = _e_pass_prev_jit(units_d, data_d, p_any, common_shift)
+        _, _, mom, p = e_pass_from(units_d, data_d, p_any, common_shift)
         del p_any
     converged = stopping_rule(qs, mvf_size=mvf_size, precision=precision)
     t0 = time.perf_counter()
     k0 = len(qs)
     while not converged and len(qs) < max_iter:
-        units_d = _m_step_jit(mom, units_d, reg_d, data_d.count)
-        l_, q, mom, p = _e_pass_prev_jit(units_d, data_d, p, common_shift)
+        units_d = m_step_update(mom, units_d, reg_d, data_d.count)
+        l_, q, mom, p = e_pass_from(units_d, data_d, p, common_shift)
         qs.append(float(q))
         ls.append(float(l_))
         it = len(qs) - 1
@@ -234,39 +154,39 @@ def em(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_diag
     ``cov_shift`` picks the point the covariance moments are accumulated about (see
     :data:`COV_SHIFTS`). Returns the final units (NumPy, same capacity) and an :class:`EMTrace`.
     """
-    common_shift = _check_shift(cov_shift)
+    common_shift = check_cov_shift(cov_shift)
     units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
     max_iter = check_int("max_iter", max_iter, 1)
     mvf_size = check_int("mvf_size", mvf_size, 1)
     precision = check_range("precision", precision, 0.0, None)
     if reg_diag is None:
         reg_scale = check_range("reg_scale", reg_scale, 0.0, None)
-        reg_diag = _reg_diag(reg_scale, training_variance(data))
+        reg_diag = regulariser_diag(reg_scale, training_variance(data))
     reg_diag = np.asarray(reg_diag, np.float64)
     if reg_diag.shape != (data.x.shape[2],) or not np.all(np.isfinite(reg_diag)) \
             or np.any(reg_diag < 0):
         raise ValueError(f"reg_diag: expected {data.x.shape[2]} finite non-negative values")
     with jax.enable_x64(True):
-        units_d, trace = _em_device(_to_device(units), _to_device(data), jnp.asarray(reg_diag),
+        units_d, trace = em_phase(to_device(units), to_device(data), jnp.asarray(reg_diag),
                                     max_iter=max_iter, mvf_size=mvf_size, precision=precision,
                                     common_shift=common_shift, progress=progress)
-        units = _to_host(units_d)
+        units = to_host(units_d)
     return UnitSlots(*units), trace
 
 
 def m_step(units: UnitSlots, data: EMData, *, reg_scale: float = REG_SCALE, reg_diag=None,
            cov_shift: str = "unit") -> UnitSlots:
     """One M-step (§3.2, plus the §6.3 regulariser) from the posteriors of ``units`` on ``data``."""
-    common_shift = _check_shift(cov_shift)
+    common_shift = check_cov_shift(cov_shift)
     units = check_units(units, data.x.shape[2], data.y.shape[2], data.xt.shape[2])
     if reg_diag is None:
         reg_scale = check_range("reg_scale", reg_scale, 0.0, None)
-        reg_diag = _reg_diag(reg_scale, training_variance(data))
+        reg_diag = regulariser_diag(reg_scale, training_variance(data))
     with jax.enable_x64(True):
-        units_d, data_d = _to_device(units), _to_device(data)
-        _, _, mom, _ = _e_pass_jit(units_d, data_d, common_shift)
-        new = _m_step_jit(mom, units_d, jnp.asarray(reg_diag, jnp.float64), data_d.count)
-        new = _to_host(new)
+        units_d, data_d = to_device(units), to_device(data)
+        _, _, mom, _ = e_pass(units_d, data_d, common_shift)
+        new = m_step_update(mom, units_d, jnp.asarray(reg_diag, jnp.float64), data_d.count)
+        new = to_host(new)
     return UnitSlots(*new)
 
 

@@ -324,10 +324,10 @@ def run(args, argv) -> int:
 
     from dcob_jax.bf.acceptance import diagnostics
     from dcob_jax.bf.batch_em import mean_log_likelihood
-    from dcob_jax.bf.dat_format import save_ngnet
+    from dcob_jax.ngnet_file import save_ngnet
     from dcob_jax.bf.kmeans import MIN_CLUSTER
     from dcob_jax.bf.random_motion import generate_data
-    from dcob_jax.bf.recipe import fit
+    from dcob_jax.bf.recipe import FitConfig, fit
 
     import jax
 
@@ -380,9 +380,10 @@ def run(args, argv) -> int:
         save_fit_state(checkpoint_path(args), state,
                        dict(ckpt_meta, em_seconds=em_before + time.perf_counter() - t1))
 
-    units, diag = fit(data.x, data.u, data.y, num_units=args.units, seed=args.seed,
-                      max_iter=args.max_iter, chunk_size=args.chunk_size, progress=say,
-                      resume=resume, on_state=on_state, state_every_s=SAVE_EVERY_S)
+    config = FitConfig(num_units=args.units, seed=args.seed, max_iter=args.max_iter,
+                       chunk_size=args.chunk_size)
+    units, diag = fit(data.x, data.u, data.y, config, progress=say, resume=resume,
+                      on_state=on_state, state_every_s=SAVE_EVERY_S)
     em_s = em_before + time.perf_counter() - t1
     diag["train_samples"] = int(t)
     save_ngnet(stem + ".dat", units)

@@ -39,17 +39,15 @@ from __future__ import annotations
 
 import math
 from functools import partial
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 from jax import lax
 from jax.scipy.linalg import solve_triangular
 
+from dcob_jax.bf.em_data import EMData
 from dcob_jax.bf.units import UnitSlots
-
-if TYPE_CHECKING:
-    from dcob_jax.bf.batch_em import EMData
 
 # The original's constants (SkyAI oldngnet.h, TNGnetConfiguration::InitParam), §3.
 POSTERIOR_FLOOR = 1e-300  # DBL_TINY floor on P_it after the E-step
@@ -61,6 +59,13 @@ WEIGHT_PENALTY = 1e-7  # added to the diagonal of ⟨x̃x̃ᵀ⟩
 # vanishing at convergence; a batched contraction over units); "mean" — about the data mean for
 # all units (rounding ∝ |μ_i − x̄|², one GEMM; several times faster on a CPU).
 COV_SHIFTS = ("unit", "mean")
+
+
+def check_cov_shift(cov_shift: str) -> bool:
+    """``cov_shift`` is one of :data:`COV_SHIFTS`; True for "mean" (the ``common_shift`` flag)."""
+    if cov_shift not in COV_SHIFTS:
+        raise ValueError(f"cov_shift: got {cov_shift!r}; allowed values are 'unit', 'mean'")
+    return cov_shift == "mean"
 
 _LOG_2PI = math.log(2.0 * math.pi)
 
@@ -78,15 +83,15 @@ class _Moments(NamedTuple):
 
 
 
-def _sym(a):
+def symmetrise(a):
     return 0.5 * (a + jnp.swapaxes(a, -1, -2))
 
 
-def _clip_eig(cov, lo, hi):
+def clip_eig(cov, lo, hi):
     """Symmetric (…, N, N) with eigenvalues clipped to [lo, hi]; unchanged where none needs it."""
     lam, vec = jnp.linalg.eigh(cov)
     lam_c = jnp.clip(lam, lo, hi)
-    rebuilt = _sym(jnp.einsum("...ij,...j,...kj->...ik", vec, lam_c, vec))
+    rebuilt = symmetrise(jnp.einsum("...ij,...j,...kj->...ik", vec, lam_c, vec))
     need = jnp.any(lam_c != lam, axis=-1)
     return jnp.where(need[..., None, None], rebuilt, cov)
 
@@ -196,14 +201,14 @@ def _m_step(mom: _Moments, units: UnitSlots, reg_diag, num_samples):
     delta = mom.sd / s0[:, None]
     mu = c + delta
     # Σ_i = Σ_t P_it (x_t − μ_i)(x_t − μ_i)ᵀ/Σ_t P_it (centred about c_i, exact shift to μ_i).
-    cov = _sym(mom.cc / s0[:, None, None] - delta[:, :, None] * delta[:, None, :])
-    cov = _clip_eig(cov, EIG_MIN, EIG_MAX) + jnp.diag(reg_diag)[None]
+    cov = symmetrise(mom.cc / s0[:, None, None] - delta[:, :, None] * delta[:, None, :])
+    cov = clip_eig(cov, EIG_MIN, EIG_MAX) + jnp.diag(reg_diag)[None]
     # W̃_i = ⟨y x̃ᵀ⟩_i (⟨x̃ x̃ᵀ⟩_i + 10⁻⁷ I)⁻¹ with ⟨·⟩ = (1/T) Σ_t · P_it, by Cholesky.
     sxx = (mom.cc + mom.sd[:, :, None] * c[:, None, :] + c[:, :, None] * mom.sd[:, None, :]
            + mom.s0[:, None, None] * c[:, :, None] * c[:, None, :])
     a = jnp.concatenate([jnp.concatenate([sxx, mom.sxv], axis=2),
                          jnp.concatenate([jnp.swapaxes(mom.sxv, 1, 2), mom.svv], axis=2)], axis=1)
-    a = _sym(a) / num_samples + WEIGHT_PENALTY * jnp.eye(k)[None]
+    a = symmetrise(a) / num_samples + WEIGHT_PENALTY * jnp.eye(k)[None]
     bmat = mom.syxt / num_samples  # (C, D, K)
     chol = jnp.linalg.cholesky(a)
     tmp = solve_triangular(chol, jnp.swapaxes(bmat, 1, 2), lower=True)
@@ -220,26 +225,26 @@ def _m_step(mom: _Moments, units: UnitSlots, reg_diag, num_samples):
 
 
 @partial(jax.jit, static_argnames="common_shift")
-def _e_pass_jit(units, data, common_shift=False):
+def e_pass(units, data, common_shift=False):
     return _e_pass(units, data, None, common_shift)
 
 
 @partial(jax.jit, static_argnames="common_shift")
-def _e_pass_prev_jit(units, data, p_prev, common_shift=False):
+def e_pass_from(units, data, p_prev, common_shift=False):
     """The E-pass of an EM iteration: at θ_k, with Q_k = Σ P_{k−1} ℓ(θ_k) from ``p_prev``.
 
     Its L, moments and P do not read ``p_prev``, so calling it again at a saved θ_k (with any
     ``p_prev`` of the right shape) gives bit for bit the moments and posteriors the uninterrupted
-    run had there: what an exact resume needs (:func:`dcob_jax.bf.batch_em._em_device`).
+    run had there: what an exact resume needs (:func:`dcob_jax.bf.batch_em.em_phase`).
     """
     return _e_pass(units, data, p_prev, common_shift)
 
 
-_m_step_jit = jax.jit(_m_step)
+m_step_update = jax.jit(_m_step)
 
 
 @jax.jit
-def _log_joint_all(units, data):
+def log_joint_all(units, data):
     terms = _unit_terms(units)
     return lax.map(lambda xs: _log_joint_chunk(units, terms, *xs), (data.x, data.xt, data.y))
 

@@ -10,11 +10,11 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from dcob_jax.bf._validate import as_matrix
+from dcob_jax.bf.em_data import REG_SCALE, as_matrix, prepare_data, regulariser_diag
+from dcob_jax.bf.em_kernels import EIG_MAX, EIG_MIN, clip_eig, symmetrise
+from dcob_jax.bf.units import inv_spd
 from dcob_jax.checks import check_int, check_range
-from dcob_jax.bf.batch_em import REG_SCALE, _reg_diag, prepare_data
-from dcob_jax.bf.em_kernels import EIG_MAX, EIG_MIN, _clip_eig, _sym
-from dcob_jax.bf.units import NGnetUnits, inv_spd
+from dcob_jax.ngnet_file import NGnetUnits
 
 # The project's choices (§6.4).
 KMEANS_ITERS = 20
@@ -32,7 +32,6 @@ class KMeansResult(NamedTuple):
     lloyd_iterations: int
     reseeded: int
     small_clusters: int
-
 
 
 def _kmeans_assign(centres, z, valid):
@@ -117,8 +116,8 @@ def _cluster_moments(centres, z, valid, x, x_mean, x_scale):
     (s0, sd, cc), _ = lax.scan(body, init, (z, valid, x))
     s0s = jnp.maximum(s0, 1.0)
     delta = sd / s0s[:, None]
-    cov = _sym(cc / s0s[:, None, None] - delta[:, :, None] * delta[:, None, :])
-    return s0, shift + delta, _clip_eig(cov, EIG_MIN, EIG_MAX)
+    cov = symmetrise(cc / s0s[:, None, None] - delta[:, :, None] * delta[:, None, :])
+    return s0, shift + delta, clip_eig(cov, EIG_MIN, EIG_MAX)
 
 
 def _standardise(data_x: np.ndarray, valid: np.ndarray):
@@ -130,7 +129,7 @@ def _standardise(data_x: np.ndarray, valid: np.ndarray):
     return z, mean, scale, flat.var(axis=0)
 
 
-def _kmeans_device(key, data_x, valid, *, num_units, iters, min_cluster, reg_diag):
+def kmeans_on_device(key, data_x, valid, *, num_units, iters, min_cluster, reg_diag):
     """k-means (§6.4) inside the x64 context; returns a KMeansResult (NumPy)."""
     z, mean, scale, _ = _standardise(data_x, valid)
     z_d, v_d = jnp.asarray(z), jnp.asarray(valid)
@@ -159,7 +158,7 @@ def _kmeans_device(key, data_x, valid, *, num_units, iters, min_cluster, reg_dia
                         reseeded, int(np.sum(counts < min_cluster)))
 
 
-def _check_kmeans_args(t, num_units, kmeans_iters, min_cluster, reg_scale):
+def check_kmeans_args(t, num_units, kmeans_iters, min_cluster, reg_scale):
     num_units = check_int("num_units", num_units, 1)
     if t < num_units:
         raise ValueError(f"num_units: {num_units} units need at least as many samples; "
@@ -171,8 +170,6 @@ def _check_kmeans_args(t, num_units, kmeans_iters, min_cluster, reg_scale):
                          f"exceeds the T={t} samples")
     reg_scale = check_range("reg_scale", reg_scale, 0.0, None)
     return num_units, kmeans_iters, min_cluster, reg_scale
-
-
 
 
 def kmeans_init(x, *, num_units: int = 200, seed: int = 0, iters: int = KMEANS_ITERS,
@@ -189,14 +186,14 @@ def kmeans_init(x, *, num_units: int = 200, seed: int = 0, iters: int = KMEANS_I
     empty cluster raises a ValueError.
     """
     x = as_matrix("x", x)
-    num_units, iters, min_cluster, reg_scale = _check_kmeans_args(
+    num_units, iters, min_cluster, reg_scale = check_kmeans_args(
         x.shape[0], num_units, iters, min_cluster, reg_scale)
     seed = check_int("seed", seed, 0)
     data = prepare_data(x, None, np.zeros((x.shape[0], 1)), chunk_size=chunk_size)
-    reg = _reg_diag(reg_scale, np.var(x, axis=0))
+    reg = regulariser_diag(reg_scale, np.var(x, axis=0))
     with jax.enable_x64(True):
         key_init = jax.random.split(jax.random.key(seed))[0]
-        return _kmeans_device(key_init, data.x, data.valid, num_units=num_units, iters=iters,
+        return kmeans_on_device(key_init, data.x, data.valid, num_units=num_units, iters=iters,
                               min_cluster=min_cluster, reg_diag=reg)
 
 

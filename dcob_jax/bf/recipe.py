@@ -12,6 +12,7 @@ fit is hours of a 2-core CPU; ``dcob-ngnet-em`` saves these states as it goes.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from typing import Callable, NamedTuple
 
@@ -19,15 +20,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from dcob_jax.bf._validate import check_xuy
+from dcob_jax.bf.batch_em import MAX_ITER, MVF_SIZE, PRECISION, EMStart, EMTrace, em_phase
+from dcob_jax.bf.em_data import (REG_SCALE, EMData, check_xuy, prepare_data, regulariser_diag,
+                                 to_device, to_host)
+from dcob_jax.bf.em_kernels import check_cov_shift
+from dcob_jax.bf.kmeans import KMEANS_ITERS, MIN_CLUSTER, check_kmeans_args, kmeans_on_device
+from dcob_jax.bf.manipulation import DELETE_THRESHOLD, DIVIDE_PROB, delete_units, divide_units
+from dcob_jax.bf.units import UnitSlots, make_units, to_ngnet_units
 from dcob_jax.checks import check_int, check_range
-from dcob_jax.bf.batch_em import (MAX_ITER, MVF_SIZE, PRECISION, REG_SCALE, EMStart,
-                                  _check_shift, _em_device, _reg_diag, _to_device, _to_host,
-                                  prepare_data)
-from dcob_jax.bf.kmeans import KMEANS_ITERS, MIN_CLUSTER, _check_kmeans_args, _kmeans_device
-from dcob_jax.bf.manipulation import (DELETE_THRESHOLD, DIVIDE_PROB, delete_units,
-                                      divide_units)
-from dcob_jax.bf.units import NGnetUnits, UnitSlots, make_units, to_ngnet_units
+from dcob_jax.ngnet_file import NGnetUnits
 
 # The project's choices (§6.5–6.6).
 DIVIDE_PERCENTILE = 95.0
@@ -67,154 +68,215 @@ def default_capacity(num_units: int) -> int:
     return num_units + max(8, -(-num_units // 10))
 
 
-def fit(x, u, y, *, num_units: int = 200, seed: int = 0, capacity: int | None = None,
-        rounds: int = ROUNDS, reg_scale: float = REG_SCALE, mvf_size: int = MVF_SIZE,
-        precision: float = PRECISION, max_iter: int = MAX_ITER, divide_sig2: float | None = None,
-        divide_percentile: float = DIVIDE_PERCENTILE, divide_prob: float = DIVIDE_PROB,
-        delete_threshold: float = DELETE_THRESHOLD, kmeans_iters: int = KMEANS_ITERS,
-        min_cluster: int = MIN_CLUSTER, chunk_size: int | None = None, cov_shift: str = "unit",
+@dataclasses.dataclass(frozen=True)
+class FitConfig:
+    """The recipe's settings (§6.3–6.6), checked at construction (a ValueError naming the field).
+
+    num_units:          M0, the k-means clusters (§6.4); capacity C: the EM's unit slots
+                        (default :func:`default_capacity`)
+    seed:               → ``jax.random.key``, split into the k-means and the division keys
+    rounds:             rounds of deletion, division and EM after the first EM (§6.5)
+    reg_scale:          Σ_i's diagonal gets reg_scale × var(x) after each M-step (§6.3)
+    mvf_size, precision, max_iter: the stopping rule (§3.3) and the iteration cap per phase
+    divide_sig2:        the division threshold on σ²; None: the ``divide_percentile``-th
+                        percentile of σ² after the first EM (§6.6)
+    divide_prob:        a unit above the threshold divides with this probability (§4)
+    delete_threshold:   a unit with Σ_t P_it below it is deleted (§4)
+    kmeans_iters, min_cluster: Lloyd iterations and the smallest cluster kept (§6.4)
+    chunk_size:         samples per chunk of the E-pass (None: by device)
+    cov_shift:          where the covariance moments are accumulated (``em_kernels.COV_SHIFTS``)
+    """
+
+    num_units: int = 200
+    seed: int = 0
+    capacity: int | None = None
+    rounds: int = ROUNDS
+    reg_scale: float = REG_SCALE
+    mvf_size: int = MVF_SIZE
+    precision: float = PRECISION
+    max_iter: int = MAX_ITER
+    divide_sig2: float | None = None
+    divide_percentile: float = DIVIDE_PERCENTILE
+    divide_prob: float = DIVIDE_PROB
+    delete_threshold: float = DELETE_THRESHOLD
+    kmeans_iters: int = KMEANS_ITERS
+    min_cluster: int = MIN_CLUSTER
+    chunk_size: int | None = None
+    cov_shift: str = "unit"
+
+    def __post_init__(self):
+        check_cov_shift(self.cov_shift)
+        m = check_int("num_units", self.num_units, 1)
+        check_int("kmeans_iters", self.kmeans_iters, 0)
+        check_int("min_cluster", self.min_cluster, 0)
+        check_range("reg_scale", self.reg_scale, 0.0, None)
+        check_int("seed", self.seed, 0)
+        if self.capacity is not None:
+            check_int("capacity", self.capacity, m)
+        check_int("rounds", self.rounds, 0)
+        check_int("mvf_size", self.mvf_size, 1)
+        check_range("precision", self.precision, 0.0, None)
+        check_int("max_iter", self.max_iter, 1)
+        if self.divide_sig2 is not None:
+            check_range("divide_sig2", self.divide_sig2, 0.0, None)
+        check_range("divide_percentile", self.divide_percentile, 0.0, 100.0)
+        check_range("divide_prob", self.divide_prob, 0.0, 1.0)
+        check_range("delete_threshold", self.delete_threshold, 0.0, None)
+        if self.chunk_size is not None:
+            check_int("chunk_size", self.chunk_size, 1)
+
+    @property
+    def slots(self) -> int:
+        """C, the EM's unit slots."""
+        return default_capacity(self.num_units) if self.capacity is None else int(self.capacity)
+
+
+def fit(x, u, y, config: FitConfig | None = None, *,
         progress: Callable[[str], None] | None = None, resume: FitState | None = None,
         on_state: Callable[[FitState], None] | None = None,
         state_every_s: float = 0.0) -> tuple[NGnetUnits, dict]:
-    """Fit an NGnet to (x, u, y) with the project's recipe (§6.3–6.6).
+    """Fit an NGnet to (x, u, y) with the project's recipe (§6.3–6.6) and ``config``
+    (:class:`FitConfig`; default: the spec's settings).
 
     x (T, N) raw state, u (T, U) or None, y (T, D). y is divided per coordinate by its standard
     deviation s_y (coordinates with zero spread keep s_y = 1). Then: k-means initialisation (§6.4,
-    W̃ = 0, σ² = 1); EM until the stopping rule (phase 0); ``divide_sig2`` = the
-    ``divide_percentile``-th percentile of σ² after phase 0 unless given (§6.6), fixed for all
-    rounds; ``rounds`` × [deletion; division (seeded); E-step; EM] (§6.5). Seeds: ``seed`` →
-    ``jax.random.key``, split into the k-means key and the division key (round r uses
-    fold_in(key, r)).
+    W̃ = 0, σ² = 1); EM until the stopping rule (phase 0); the division threshold
+    (``config.divide_sig2``, or the ``divide_percentile``-th percentile of σ² after phase 0,
+    §6.6), fixed for all rounds; ``rounds`` × [deletion; division (seeded); E-step; EM] (§6.5).
+    Round r's division uses fold_in(division key, r).
 
     Returns (NGnetUnits with mu (M, N), inv_sigma (M, N, N), wt (M, D, N+U+1) in standardised
     output units, sig2 (M,)), and a diagnostics dict: ``phases`` (per phase: q, log_lik, q_before,
     iterations, converged, num_units, seconds), ``num_units_per_phase``, ``deleted`` and
     ``divided`` (per round, slot indices), ``divide_sig2``, ``sig2_phase0`` (the σ² the threshold
-    was taken from), ``iterations``, ``num_units``
-    (final M), ``s_y``, ``reg_scale``, ``reg_diag``, ``seed``, ``capacity``, ``init`` (k-means
-    summary), ``sigma`` (M, N, N), ``log_lik_per_sample``, ``cov_shift``.
+    was taken from), ``iterations``, ``num_units`` (final M), ``s_y``, ``reg_scale``,
+    ``reg_diag``, ``seed``, ``capacity``, ``init`` (k-means summary), ``sigma`` (M, N, N),
+    ``log_lik_per_sample``, ``cov_shift``.
 
     ``on_state``: called with a :class:`FitState` after an EM iteration when ``state_every_s``
     seconds have passed since the last call (0: after every iteration) and always after a
-    phase's last iteration; θ is copied to the host only then. ``resume``: a state
-    from a fit of the same data and settings; the fit goes on from it (no k-means) and returns
-    bit for bit what the uninterrupted fit returns (phase seconds add up across the two runs).
+    phase's last iteration; θ is copied to the host only then. ``resume``: a state from a fit of
+    the same data and settings; the fit goes on from it (no k-means) and returns bit for bit what
+    the uninterrupted fit returns (phase seconds add up across the two runs).
     """
+    cfg = FitConfig() if config is None else config
+    if not isinstance(cfg, FitConfig):
+        raise ValueError(f"config: expected a FitConfig; got {type(cfg).__name__}")
     x, u, y = check_xuy(x, u, y)
-    t = x.shape[0]
-    common_shift = _check_shift(cov_shift)
-    num_units, kmeans_iters, min_cluster, reg_scale = _check_kmeans_args(
-        t, num_units, kmeans_iters, min_cluster, reg_scale)
-    seed = check_int("seed", seed, 0)
-    cap = default_capacity(num_units) if capacity is None else capacity
-    cap = check_int("capacity", cap, num_units)
-    rounds = check_int("rounds", rounds, 0)
-    mvf_size = check_int("mvf_size", mvf_size, 1)
-    precision = check_range("precision", precision, 0.0, None)
-    max_iter = check_int("max_iter", max_iter, 1)
-    if divide_sig2 is not None:
-        divide_sig2 = check_range("divide_sig2", divide_sig2, 0.0, None)
-    divide_percentile = check_range("divide_percentile", divide_percentile, 0.0, 100.0)
-    divide_prob = check_range("divide_prob", divide_prob, 0.0, 1.0)
-    delete_threshold = check_range("delete_threshold", delete_threshold, 0.0, None)
+    check_kmeans_args(x.shape[0], cfg.num_units, cfg.kmeans_iters, cfg.min_cluster, cfg.reg_scale)
     state_every_s = check_range("state_every_s", state_every_s, 0.0, None)
     std_y = y.std(axis=0)
     s_y = np.where(std_y > 0, std_y, 1.0)
-    data = prepare_data(x, u, y / s_y, chunk_size=chunk_size)
-    d, k = y.shape[1], data.xt.shape[2]
-    x_var = np.var(x, axis=0)
-    reg = _reg_diag(reg_scale, x_var)
-    say = progress or (lambda s: None)
-    diag: dict = {"seed": seed, "capacity": cap, "cov_shift": cov_shift, "s_y": s_y,
-                  "reg_scale": reg_scale, "reg_diag": reg, "phases": [], "deleted": [],
-                  "divided": [], "num_units_per_phase": []}
-
+    data = prepare_data(x, u, y / s_y, chunk_size=cfg.chunk_size)
     if resume is not None:
-        _check_resume(resume, cap, x.shape[1], d, k, rounds)
-
+        _check_resume(resume, cfg.slots, x.shape[1], y.shape[1], data.xt.shape[2], cfg.rounds)
+    reg = regulariser_diag(cfg.reg_scale, np.var(x, axis=0))
+    diag: dict = {"seed": cfg.seed, "capacity": cfg.slots, "cov_shift": cfg.cov_shift,
+                  "s_y": s_y, "reg_scale": cfg.reg_scale, "reg_diag": reg, "phases": [],
+                  "deleted": [], "divided": [], "num_units_per_phase": []}
+    say = progress or (lambda s: None)
     with jax.enable_x64(True):
-        key = jax.random.key(seed)
-        key_init, key_divide = jax.random.split(key)
+        key_init, key_divide = jax.random.split(jax.random.key(cfg.seed))
         if resume is None:
-            t0 = time.perf_counter()
-            km = _kmeans_device(key_init, data.x, data.valid, num_units=num_units,
-                                iters=kmeans_iters, min_cluster=min_cluster, reg_diag=reg)
-            diag["init"] = {"lloyd_iterations": km.lloyd_iterations, "reseeded": km.reseeded,
-                            "small_clusters": km.small_clusters, "counts": km.counts,
-                            "seconds": time.perf_counter() - t0}
-            say(f"k-means: {num_units} clusters, {km.lloyd_iterations} Lloyd iterations, "
-                f"{km.reseeded} re-seedings, {km.small_clusters} small")
-            units = make_units(km.mu, km.sigma, np.zeros((num_units, d, k)), np.ones(num_units),
-                               capacity=cap)
+            units = _initial_units(key_init, data, y.shape[1], reg, cfg, diag, say)
             first, start, seconds0 = 0, None, 0.0
         else:
-            diag.update({key_: _copied(resume.done[key_]) for key_ in DONE_KEYS
-                         if key_ in resume.done})
-            units = resume.units
-            first, seconds0 = resume.phase, resume.phase_seconds
+            diag.update({k: _copied(resume.done[k]) for k in DONE_KEYS if k in resume.done})
+            units, first, seconds0 = resume.units, resume.phase, resume.phase_seconds
             start = EMStart(resume.q, resume.log_lik, resume.q_before)
             say(f"resuming EM {'phase 0' if first == 0 else f'round {first}'} after "
                 f"{len(resume.q)} iterations (M={resume.units.num_active})")
-        data_d = _to_device(data)
-        reg_d = jnp.asarray(reg)
-        last_state = [time.perf_counter()]  # when on_state was last called
-
-        def phase(units_h, r, start, seconds0):
-            label = "EM phase 0" if r == 0 else f"EM round {r}"
-            t_ph = time.perf_counter()
-            hook = None
-            if on_state is not None:
-                done = {key_: _copied(diag[key_]) for key_ in DONE_KEYS if key_ in diag}
-
-                def hook(units_d, qs, ls, q0, converged):
-                    now = time.perf_counter()
-                    if converged or len(qs) >= max_iter or now - last_state[0] >= state_every_s:
-                        on_state(FitState(r, UnitSlots(*_to_host(units_d)), np.array(qs),
-                                          np.array(ls), q0, converged, seconds0 + now - t_ph,
-                                          done))
-                        last_state[0] = now
-
-            units_d, trace = _em_device(_to_device(units_h), data_d, reg_d, max_iter=max_iter,
-                                        mvf_size=mvf_size, precision=precision,
-                                        common_shift=common_shift, progress=progress, label=label,
-                                        start=start, on_iteration=hook)
-            units_h = UnitSlots(*_to_host(units_d))
-            diag["phases"].append({"q": trace.q, "log_lik": trace.log_lik,
-                                   "q_before": trace.q_before, "iterations": trace.iterations,
-                                   "converged": trace.converged, "num_units": units_h.num_active,
-                                   "seconds": seconds0 + time.perf_counter() - t_ph})
-            diag["num_units_per_phase"].append(units_h.num_active)
-            say(f"{label}: {trace.iterations} iterations, M={units_h.num_active}, "
-                f"L/T={trace.log_lik[-1] / t:.6g}")
-            return units_h, trace
-
+        phases = _Phases(data, reg, cfg, diag, progress, on_state, state_every_s)
         if first == 0:
-            units, trace = phase(units, 0, start, seconds0)
-            if divide_sig2 is None:
-                divide_sig2 = float(np.percentile(units.sig2[units.active], divide_percentile))
-            diag["divide_sig2"] = divide_sig2
-            diag["sig2_phase0"] = units.sig2[units.active].copy()
-        else:
-            divide_sig2 = diag["divide_sig2"]
-        for r in range(max(first, 1), rounds + 1):
+            units, trace = phases.run(units, 0, start, seconds0)
+            sig2 = units.sig2[units.active]
+            diag["divide_sig2"] = (float(np.percentile(sig2, cfg.divide_percentile))
+                                   if cfg.divide_sig2 is None else cfg.divide_sig2)
+            diag["sig2_phase0"] = sig2.copy()
+        for r in range(max(first, 1), cfg.rounds + 1):
             if r == first:  # resumed inside this round: its deletion and division are done
-                units, trace = phase(units, r, start, seconds0)
+                units, trace = phases.run(units, r, start, seconds0)
                 continue
-            units, deleted = delete_units(units, trace.sum_posterior, threshold=delete_threshold)
+            units, deleted = delete_units(units, trace.sum_posterior,
+                                          threshold=cfg.delete_threshold)
             units, divided = divide_units(units, jax.random.fold_in(key_divide, r),
-                                          divide_sig2=divide_sig2, prob=divide_prob)
+                                          divide_sig2=diag["divide_sig2"], prob=cfg.divide_prob)
             diag["deleted"].append(deleted)
             diag["divided"].append(divided)
             say(f"round {r}: deleted {deleted.size}, divided {divided.size}")
-            units, trace = phase(units, r, None, 0.0)
+            units, trace = phases.run(units, r, None, 0.0)
 
     result = to_ngnet_units(units)
     diag["iterations"] = [p["iterations"] for p in diag["phases"]]
     diag["num_units"] = result.num_units
     diag["sigma"] = np.asarray(units.sigma)[np.asarray(units.active)]
-    diag["log_lik_per_sample"] = float(trace.log_lik[-1]) / t
+    diag["log_lik_per_sample"] = float(trace.log_lik[-1]) / x.shape[0]
     return result, diag
 
+
+def _initial_units(key, data: EMData, d: int, reg, cfg: FitConfig, diag: dict, say) -> UnitSlots:
+    """k-means (§6.4) into the fit's unit slots, W̃ = 0, σ² = 1; its summary into ``diag``."""
+    t0 = time.perf_counter()
+    km = kmeans_on_device(key, data.x, data.valid, num_units=cfg.num_units,
+                          iters=cfg.kmeans_iters, min_cluster=cfg.min_cluster, reg_diag=reg)
+    diag["init"] = {"lloyd_iterations": km.lloyd_iterations, "reseeded": km.reseeded,
+                    "small_clusters": km.small_clusters, "counts": km.counts,
+                    "seconds": time.perf_counter() - t0}
+    say(f"k-means: {cfg.num_units} clusters, {km.lloyd_iterations} Lloyd iterations, "
+        f"{km.reseeded} re-seedings, {km.small_clusters} small")
+    k = data.xt.shape[2]
+    return make_units(km.mu, km.sigma, np.zeros((cfg.num_units, d, k)), np.ones(cfg.num_units),
+                      capacity=cfg.slots)
+
+
+class _Phases:
+    """Runs the fit's EM phases on the device copy of the data, records each in ``diag``, and
+    hands ``on_state`` a :class:`FitState` as often as ``state_every_s`` asks."""
+
+    def __init__(self, data: EMData, reg, cfg: FitConfig, diag: dict, progress, on_state,
+                 state_every_s: float):
+        self.data_d, self.reg_d = to_device(data), jnp.asarray(reg)
+        self.t = data.num_samples
+        self.cfg, self.diag, self.progress = cfg, diag, progress
+        self.on_state, self.every_s = on_state, state_every_s
+        self.last_state = time.perf_counter()  # when on_state was last called
+
+    def _hook(self, r: int, seconds0: float, t_ph: float):
+        if self.on_state is None:
+            return None
+        done = {k: _copied(self.diag[k]) for k in DONE_KEYS if k in self.diag}
+
+        def hook(units_d, qs, ls, q0, converged):
+            now = time.perf_counter()
+            if converged or len(qs) >= self.cfg.max_iter or now - self.last_state >= self.every_s:
+                self.on_state(FitState(r, UnitSlots(*to_host(units_d)), np.array(qs),
+                                       np.array(ls), q0, converged, seconds0 + now - t_ph, done))
+                self.last_state = now
+
+        return hook
+
+    def run(self, units_h: UnitSlots, r: int, start: EMStart | None,
+            seconds0: float) -> tuple[UnitSlots, EMTrace]:
+        """EM phase r (0: the first EM; r ≥ 1: round r's) from ``units_h`` (or ``start``)."""
+        label = "EM phase 0" if r == 0 else f"EM round {r}"
+        t_ph = time.perf_counter()
+        cfg = self.cfg
+        units_d, trace = em_phase(to_device(units_h), self.data_d, self.reg_d,
+                                  max_iter=cfg.max_iter, mvf_size=cfg.mvf_size,
+                                  precision=cfg.precision,
+                                  common_shift=check_cov_shift(cfg.cov_shift),
+                                  progress=self.progress, label=label, start=start,
+                                  on_iteration=self._hook(r, seconds0, t_ph))
+        units_h = UnitSlots(*to_host(units_d))
+        self.diag["phases"].append({"q": trace.q, "log_lik": trace.log_lik,
+                                    "q_before": trace.q_before, "iterations": trace.iterations,
+                                    "converged": trace.converged, "num_units": units_h.num_active,
+                                    "seconds": seconds0 + time.perf_counter() - t_ph})
+        self.diag["num_units_per_phase"].append(units_h.num_active)
+        if self.progress is not None:
+            self.progress(f"{label}: {trace.iterations} iterations, M={units_h.num_active}, "
+                          f"L/T={trace.log_lik[-1] / self.t:.6g}")
+        return units_h, trace
 
 
 def _copied(v):

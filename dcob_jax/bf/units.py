@@ -1,14 +1,8 @@
-"""The NGnet unit type of the offline pipeline and the EM's fixed-capacity working form
-(`ngnet_em.md` §2).
+"""The EM's fixed-capacity working form of the NGnet's units (`ngnet_em.md` §2).
 
-:class:`NGnetUnits` is the one public NGnet: M units with centres μ_i, inverse covariances Σ_i⁻¹
-and, for a trained set, the local linear models W̃_i and output variances σ_i². It is what a
-``.dat`` file holds (:mod:`dcob_jax.bf.dat_format`), what :func:`dcob_jax.bf.fit` returns and what a
-humanoid run loads; ``.basis_set()`` gives the learner's feature map, a
-:class:`dcob_jax.ngnet.BasisSet` (the input Gaussians with the quantities derived from them once
-for eqs. 1–3; a derived form, not a second unit type).
-
-:class:`UnitSlots` is the EM's working form of the same units: Σ_i rather than Σ_i⁻¹, and C ≥ M
+The one public NGnet is :class:`dcob_jax.ngnet_file.NGnetUnits` (what a ``.dat`` file holds,
+what :func:`dcob_jax.bf.fit` returns and what a run loads). :class:`UnitSlots` is the EM's
+working form of the same units: Σ_i rather than Σ_i⁻¹, and C ≥ M
 slots with an ``active`` mask, so that deletion and division change the unit count without
 changing the shapes of the compiled EM iteration. Only the bf package builds it;
 :func:`to_ngnet_units` and :func:`units_from_ngnet` convert at the boundary.
@@ -21,37 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dcob_jax.checks import check_int
-from dcob_jax.ngnet import BasisSet, make_basis_set
-
-
-class NGnetUnits(NamedTuple):
-    """M NGnet units (NumPy float64). ``wt`` and ``sig2`` are None for an input-only set.
-
-    mu:        (M, N)        centres μ_i
-    inv_sigma: (M, N, N)     Σ_i⁻¹, as stored (not symmetrised)
-    wt:        (M, D, K)     local linear models W̃_i, K = N + U + 1 (columns x, u, 1), or None
-    sig2:      (M,)          output-noise variances σ_i², or None
-    """
-
-    mu: np.ndarray
-    inv_sigma: np.ndarray
-    wt: np.ndarray | None
-    sig2: np.ndarray | None
-
-    @property
-    def num_units(self) -> int:
-        return int(self.mu.shape[0])
-
-    def basis_set(self, name: str = "NGnet file") -> BasisSet:
-        """The input Gaussians as the learner's feature map (eqs. 1–3)."""
-        return make_basis_set(self.mu, self.inv_sigma, name=name)
-
-
-def units_from_basis(basis: BasisSet, wt=None, sig2=None) -> NGnetUnits:
-    """An :class:`NGnetUnits` with the centres and Σ⁻¹ of ``basis`` (and W̃, σ² if given)."""
-    return NGnetUnits(np.asarray(basis.mu), np.asarray(basis.inv_sigma),
-                      None if wt is None else np.asarray(wt),
-                      None if sig2 is None else np.asarray(sig2))
+from dcob_jax.ngnet_file import NGnetUnits
 
 
 class UnitSlots(NamedTuple):

@@ -132,7 +132,7 @@ def greedy_action(q, valid):
 def _basis(bf) -> BasisSet:
     if isinstance(bf, BasisSet):
         return bf
-    from dcob_jax.bf.dat_format import load_ngnet
+    from dcob_jax.ngnet_file import load_ngnet
 
     return load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
 

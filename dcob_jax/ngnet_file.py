@@ -1,7 +1,14 @@
-"""The original NGnet ``.dat`` text format: read and write :class:`~dcob_jax.bf.units.NGnetUnits`
+"""The NGnet as a file holds it: :class:`NGnetUnits` and the original ``.dat`` text format
 (`navigation.md` §9.3, `ngnet_em.md` §6.7).
 
-Grammar (whitespace-separated tokens; line breaks and indentation carry no meaning):
+:class:`NGnetUnits` is the one public NGnet: M units with centres μ_i, inverse covariances Σ_i⁻¹
+and, for a trained set, the local linear models W̃_i and output variances σ_i². It is what a
+``.dat`` file holds, what :func:`dcob_jax.bf.fit` returns and what a run loads; ``.basis_set()``
+gives the learner's feature map, a :class:`dcob_jax.ngnet.BasisSet` (the input Gaussians with the
+quantities derived from them once for eqs. 1–3; a derived form, not a second unit type). The EM's
+working form of the same units is :class:`dcob_jax.bf.units.UnitSlots`.
+
+Grammar of the format (whitespace-separated tokens; line breaks and indentation carry no meaning):
 
     file   := unit* 'end'
     unit   := 'TGaussianUnit' <index> item* 'end'
@@ -10,17 +17,47 @@ Grammar (whitespace-separated tokens; line breaks and indentation carry no meani
     vector := 'dim1' N ('val' i v){N} 'end'
 
 Σ⁻¹ (not Σ) is stored. Numbers are parsed as float64 and written with 17 significant digits, so a
-load → write → load round trip reproduces every array exactly.
+load → write → load round trip reproduces every array exactly. NumPy only (no JAX).
 """
 
 from __future__ import annotations
 
 import os
-from typing import Iterator
+from typing import Iterator, NamedTuple
 
 import numpy as np
 
-from dcob_jax.bf.units import NGnetUnits
+from dcob_jax.ngnet import BasisSet, make_basis_set
+
+
+class NGnetUnits(NamedTuple):
+    """M NGnet units (NumPy float64). ``wt`` and ``sig2`` are None for an input-only set.
+
+    mu:        (M, N)        centres μ_i
+    inv_sigma: (M, N, N)     Σ_i⁻¹, as stored (not symmetrised)
+    wt:        (M, D, K)     local linear models W̃_i, K = N + U + 1 (columns x, u, 1), or None
+    sig2:      (M,)          output-noise variances σ_i², or None
+    """
+
+    mu: np.ndarray
+    inv_sigma: np.ndarray
+    wt: np.ndarray | None
+    sig2: np.ndarray | None
+
+    @property
+    def num_units(self) -> int:
+        return int(self.mu.shape[0])
+
+    def basis_set(self, name: str = "NGnet file") -> BasisSet:
+        """The input Gaussians as the learner's feature map (eqs. 1–3)."""
+        return make_basis_set(self.mu, self.inv_sigma, name=name)
+
+
+def units_from_basis(basis: BasisSet, wt=None, sig2=None) -> NGnetUnits:
+    """An :class:`NGnetUnits` with the centres and Σ⁻¹ of ``basis`` (and W̃, σ² if given)."""
+    return NGnetUnits(np.asarray(basis.mu), np.asarray(basis.inv_sigma),
+                      None if wt is None else np.asarray(wt),
+                      None if sig2 is None else np.asarray(sig2))
 
 
 class _Tokens:
