@@ -196,6 +196,7 @@ def figure_report(result: RunResult, *, task: str, out_dir: str, stem: str,
 
     from dcob_jax.results import figures
     from dcob_jax.results.io import atomic_json
+    from dcob_jax.results.report_text import format_report
 
     kw = {} if n_boot is None else dict(n_boot=n_boot)
     report = figures.paper_report(result, task, min_learners=min_learners, source=source, **kw)
@@ -213,5 +214,5 @@ def figure_report(result: RunResult, *, task: str, out_dir: str, stem: str,
     report["files"] = dict(png=png, md=md, json=js)
     atomic_json(js, report)
     with open(md, "w") as f:
-        f.write(figures.format_report(report, png=os.path.basename(png)))
+        f.write(format_report(report, png=os.path.basename(png)))
     return report

@@ -13,6 +13,7 @@ import pytest
 from dcob_jax import plots
 from dcob_jax.results import RunResult, load_result
 from dcob_jax.results import figures
+from dcob_jax.results.report_text import format_report
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 FIG4 = ROOT / "docs" / "fig4" / "fig4.npz"
@@ -186,7 +187,7 @@ def test_episodes_to_90_percent_is_undefined_when_dcob_did_not_improve():
     report = figures.paper_report(synth(flat, 1000), "crawl", n_boot=20)
     assert not report["level"]["defined"] and "did not measurably improve" in report["level"]["reason"]
     assert report["episodes_to_90"] == {}
-    assert "Not defined: DCOB did not measurably improve" in figures.format_report(report)
+    assert "Not defined: DCOB did not measurably improve" in format_report(report)
 
 
 def test_late_gain_by_hand_and_on_settled_and_rising_curves():
@@ -206,7 +207,7 @@ def test_late_gain_by_hand_and_on_settled_and_rising_curves():
     r = figures.paper_report(synth(dict(DCOB=(-4, 20, 2000), GRID3=(-4, 5, 30)), 5000, noise=0.3),
                              "jump", n_boot=10)
     assert r["late_gain"]["sets"]["DCOB"]["improving"] and not r["late_gain"]["sets"]["GRID3"]["improving"]
-    md = figures.format_report(r)
+    md = format_report(r)
     assert "## Still improving at the end?" in md and "| DCOB | 10 |" in md
     # fewer than 1 000 completed episodes: no gain
     assert figures.paper_report(synth(dict(DCOB=(0, 0, 1)), 999), "jump", n_boot=10)["late_gain"]["sets"] == {}
@@ -227,7 +228,7 @@ def test_the_3_episode_crawl_cannot_judge_anything_yet():
     report = figures.paper_report(load_result(str(SHORT_CRAWL)), "crawl", n_boot=50)
     assert set(verdicts(report).values()) == {"cannot be judged yet"}
     assert report["early_windows"] == report["late_windows"] == []
-    md = figures.format_report(report)
+    md = format_report(report)
     assert "the paper's figure has 2000 episodes" in md and "nan" not in md.lower()
 
 
