@@ -5,7 +5,6 @@ batched program, with the task as the only difference."""
 
 from __future__ import annotations
 
-import hashlib
 import os
 from typing import Sequence
 
@@ -19,7 +18,7 @@ from dcob_jax.navigation import NavConfig
 from dcob_jax.presets import humanoid_config, nav_config, to_dict
 from dcob_jax.dcob import nearest_bf_distances
 from dcob_jax.ngnet import BasisSet, jittered_grid
-from dcob_jax.ngnet_file import load_ngnet
+from dcob_jax.ngnet_file import file_sha256, load_ngnet
 from dcob_jax.runner.experiment import (DECISIONS, Experiment, check_episodes_in_flight,
                                        make_experiment)
 
@@ -55,8 +54,7 @@ def load_basis(source: str | BasisSet, *, dim: int) -> tuple[BasisSet, dict]:
         if str(e).startswith("bf_file: "):
             raise
         raise ValueError(f"bf_file: not an NGnet .dat file: {e}") from None
-    with open(source, "rb") as f:
-        digest = hashlib.sha256(f.read()).hexdigest()
+    digest = file_sha256(source)
     return units.basis_set(name=source), dict(kind="file", path=os.path.abspath(source),
                                               sha256=digest, units=units.num_units)
 

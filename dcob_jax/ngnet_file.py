@@ -22,6 +22,7 @@ load → write → load round trip reproduces every array exactly. NumPy only (n
 
 from __future__ import annotations
 
+import hashlib
 import os
 from typing import Iterator, NamedTuple
 
@@ -245,3 +246,13 @@ def save_ngnet(path: str | os.PathLike, units: NGnetUnits) -> None:
     """Write an NGnet file in the original format (17 significant digits)."""
     with open(os.fspath(path), "w", encoding="ascii") as f:
         f.write(format_ngnet(units))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes (hex): a basis set's identity in a run's metadata, whatever
+    its path."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -317,14 +317,13 @@ def _save_subsample(args, data) -> None:
 
 def run(args, argv) -> int:
     """Simulate, fit, write; the arguments have been checked."""
-    import hashlib
     import json
 
     import numpy as np
 
     from dcob_jax.bf.acceptance import diagnostics
     from dcob_jax.bf.batch_em import mean_log_likelihood
-    from dcob_jax.ngnet_file import save_ngnet
+    from dcob_jax.ngnet_file import file_sha256, save_ngnet
     from dcob_jax.bf.kmeans import MIN_CLUSTER
     from dcob_jax.bf.random_motion import generate_data
     from dcob_jax.bf.recipe import FitConfig, fit
@@ -387,8 +386,7 @@ def run(args, argv) -> int:
     em_s = em_before + time.perf_counter() - t1
     diag["train_samples"] = int(t)
     save_ngnet(stem + ".dat", units)
-    with open(stem + ".dat", "rb") as f:
-        sha = hashlib.sha256(f.read()).hexdigest()
+    sha = file_sha256(stem + ".dat")
     basis = units.basis_set()
     sample = data.x_val[np.linspace(0, data.x_val.shape[0] - 1,
                                     min(20000, data.x_val.shape[0])).astype(int)]

@@ -61,6 +61,8 @@ class Trajectory(NamedTuple):
     q_value:      (N,) Q(x_n, a_n) of the choice
     end:          why the replay stopped: END_TERMINAL, END_TRUNCATED, END_SECONDS, END_DIVERGED
     episode_return: the sum of ``reward``
+    action_x:     (N, 21) the decision state x_n (eq. 27) at which each action was chosen, or
+                  None (trajectories written before it was recorded)
     """
 
     time: np.ndarray
@@ -75,6 +77,7 @@ class Trajectory(NamedTuple):
     q_value: np.ndarray
     end: str
     episode_return: float
+    action_x: np.ndarray | None = None
 
     def save(self, path, **meta) -> str:
         """Write as npz (``meta``: JSON-ready facts, stored as one JSON string)."""
@@ -83,6 +86,9 @@ class Trajectory(NamedTuple):
                             episode_return=np.float64(self.episode_return),
                             meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
         return os.fspath(path)
+
+
+OPTIONAL_FIELDS = ("action_x",)  # absent from older trajectory files
 
 
 def load_trajectory(path) -> tuple[Trajectory, dict]:
@@ -94,11 +100,11 @@ def load_trajectory(path) -> tuple[Trajectory, dict]:
     except Exception as err:
         raise ValueError(f"{path}: not a readable .npz file "
                          f"({type(err).__name__}: {err})") from None
-    missing = [k for k in Trajectory._fields if k not in fields]
+    missing = [k for k in Trajectory._fields if k not in fields and k not in OPTIONAL_FIELDS]
     if missing:
         raise ValueError(f"{path}: not a trajectory file: missing {', '.join(missing)}")
     meta = json.loads(str(fields["meta"])) if "meta" in fields else {}
-    traj = Trajectory(**{k: fields[k] for k in Trajectory._fields})
+    traj = Trajectory(**{k: fields[k] for k in Trajectory._fields if k in fields})
     return traj._replace(end=str(traj.end), episode_return=float(traj.episode_return)), meta
 
 
@@ -111,6 +117,7 @@ class _Replay(NamedTuple):
     i: jnp.ndarray  # int32 ticks of the current action done
     a: jnp.ndarray  # int32 the current action
     q_a: jnp.ndarray  # its Q value at the choice
+    x: jnp.ndarray  # (21,) the decision state at which it was chosen
     key: jnp.ndarray
     term: jnp.ndarray  # bool, a terminal event since the episode start
     trunc: jnp.ndarray  # bool, the time limit since the episode start
@@ -180,14 +187,14 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
         else:
             a = boltzmann.boltzmann_sample(key, q, jnp.asarray(tau, dtype), valid)
         plan = asets.plan_action(geom, params, statics, x, phi, a)
-        return task.begin_action(env), plan, a, q[a]
+        return task.begin_action(env), plan, a, q[a], x
 
     @jax.jit
     def start(key, theta):
         key, k_act = jax.random.split(key)
-        env, plan, a, q_a = decide(theta, task.reset(None), k_act)
+        env, plan, a, q_a, x = decide(theta, task.reset(None), k_act)
         false = jnp.zeros((), bool)
-        return _Replay(theta, env, plan, jnp.zeros((), jnp.int32), a, q_a, key, false, false)
+        return _Replay(theta, env, plan, jnp.zeros((), jnp.int32), a, q_a, x, key, false, false)
 
     @jax.jit
     def tick(c: _Replay):
@@ -199,14 +206,15 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
         ended = i >= c.plan.n_steps
         final = ended & (term | trunc)
         key, k_act = jax.random.split(c.key)
-        env_n, plan_n, a_n, q_n = decide(c.theta, env, k_act)
+        env_n, plan_n, a_n, q_n, x_n = decide(c.theta, env, k_act)
         take = ended & ~final
         pick = lambda u, v: jax.tree.map(lambda p, q: jnp.where(take, p, q), u, v)  # noqa: E731
         new = _Replay(c.theta, pick(env_n, env), pick(plan_n, c.plan), jnp.where(take, 0, i),
-                      jnp.where(take, a_n, c.a), jnp.where(take, q_n, c.q_a), key, term, trunc)
+                      jnp.where(take, a_n, c.a), jnp.where(take, q_n, c.q_a),
+                      jnp.where(take, x_n, c.x), key, term, trunc)
         rec = dict(qpos=env.data.qpos, reward=out.reward, terminal=out.terminal,
                    truncated=out.truncated, diverged=out.diverged, ended=ended, final=final,
-                   a_next=new.a, n_next=new.plan.n_steps, q_next=new.q_a)
+                   a_next=new.a, n_next=new.plan.n_steps, q_next=new.q_a, x_next=new.x)
         return new, rec
 
     info = dict(action_set=specs[0].name, num_actions=n_act, num_bfs=basis.num_units,
@@ -242,6 +250,7 @@ def run_replay(r: Replayer, theta, *, seed: int = 0,
     c = r.start(jax.random.PRNGKey(seed), jnp.asarray(theta))
     qpos = [np.asarray(c.env.data.qpos)]
     starts, acts, ticks, qs = [0], [int(c.a)], [int(c.plan.n_steps)], [float(c.q_a)]
+    xs = [np.asarray(c.x)]
     action, reward, term, trunc = [], [], [], []
     end = END_SECONDS
     for t in range(limit):
@@ -264,13 +273,14 @@ def run_replay(r: Replayer, theta, *, seed: int = 0,
             acts.append(int(rec["a_next"]))
             ticks.append(int(rec["n_next"]))
             qs.append(float(rec["q_next"]))
+            xs.append(np.asarray(rec["x_next"]))
     n = len(action)
     traj = Trajectory(
         time=np.arange(n + 1) * dt, qpos=np.stack(qpos), action=np.asarray(action, np.int32),
         reward=np.asarray(reward), terminal=np.asarray(term), truncated=np.asarray(trunc),
         action_start=np.asarray(starts, np.int32), action_index=np.asarray(acts, np.int32),
         action_ticks=np.asarray(ticks, np.int32), q_value=np.asarray(qs), end=end,
-        episode_return=float(np.sum(reward)))
+        episode_return=float(np.sum(reward)), action_x=np.stack(xs))
     info = dict(r.info, seed=int(seed), seconds=seconds, ticks=n, simulated_s=n * dt,
                 actions=len(acts), end=end, episode_return=traj.episode_return,
                 wall_s=round(time.perf_counter() - t0, 3))

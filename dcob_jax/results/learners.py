@@ -9,7 +9,6 @@ MuJoCo (the :mod:`dcob_jax.results` package itself imports JAX).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import re
@@ -19,6 +18,7 @@ import numpy as np
 
 from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.learner.config import LearnerConfig
+from dcob_jax.ngnet_file import file_sha256  # noqa: F401  (read by replay_cli from here)
 
 
 THETA_FORMAT = "dcob_jax.theta/1"
@@ -283,7 +283,3 @@ def config_from_dict(d: dict) -> HumanoidConfig:
         raise ValueError(f"config: unknown HumanoidConfig fields {unknown}")
     return HumanoidConfig(learner=learner, **d)
 
-
-def file_sha256(path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
