@@ -43,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dcob_jax.results.claims import CLAIMS, judge
+from dcob_jax.results.episode_order import in_start_order
 from dcob_jax.results.io import RunResult
 from dcob_jax.results.summary import learning_curves, summarise, t975
 
@@ -97,8 +98,10 @@ def check_task(task: str) -> str:
 
 
 def completed_returns(result: RunResult) -> RunResult:
-    """The result with every entry a learner has not completed (index ≥ ``completed``) set to
-    NaN, so what was left in the array beyond a partial run's end cannot leak into a mean."""
+    """The result in start order (:func:`dcob_jax.results.episode_order.in_start_order`) with
+    every entry a learner has not completed (index ≥ ``completed``) set to NaN, so what was left
+    in the array beyond a partial run's end cannot leak into a mean."""
+    result = in_start_order(result)
     r = np.array(result.returns, float)
     done = np.arange(r.shape[1])[None, :] < np.asarray(result.completed)[:, None]
     return result._replace(returns=np.where(done, r, np.nan))
@@ -325,5 +328,7 @@ def paper_report(result: RunResult, task: str, *, min_learners: int | None = Non
                                  [n_done - GAIN_WINDOW + 1, n_done]],
                        sets=_late_gain(res, names, set_idx, div, n_done)),
         definitions=DEFINITIONS, provenance=_provenance(result.info))
+    if res.info.get("episode_order") == "start":  # E > 1: not the order the log holds
+        report["episode_order"] = "start"
     report["claims"] = [judge(c, report) for c in CLAIMS[task]]
     return report

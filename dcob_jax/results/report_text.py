@@ -30,6 +30,9 @@ def _header(r: dict, png: str | None) -> list[str]:
         lines.append(status + ".")
     n = ", ".join(f"{k} {v}" for k, v in r["n_included"].items())
     lines += ["", f"Learners included per action set: {n}."]
+    if r.get("episode_order") == "start":
+        lines.append("Several episodes in flight per learner: episode i is the i-th each learner "
+                     "started (the log holds them in the order they completed).")
     if r["diverged"]:
         lines.append("Diverged and excluded: " + "; ".join(
             f"{d['action_set']} seed {d['seed']} (episode {d['episode']})" for d in r["diverged"]) + ".")

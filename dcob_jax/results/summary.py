@@ -9,6 +9,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dcob_jax.results.episode_order import in_start_order
 from dcob_jax.results.io import RunResult
 
 # two-sided 95 % Student-t quantiles t_{0.975, df} for df = 1 … 30
@@ -54,7 +55,9 @@ def _mean_ci(x: np.ndarray):
 
 
 def learning_curves(result: RunResult) -> list[Curve]:
-    """Mean return per episode and its 95 % CI over seeds, per action set (and setting)."""
+    """Mean return per episode and its 95 % CI over seeds, per action set (and setting); episode
+    i is the i-th each learner started (:mod:`dcob_jax.results.episode_order`)."""
+    result = in_start_order(result)
     out = []
     for name, sel in _groups(result):
         ok = sel[~np.asarray(result.diverged)[sel]]
@@ -98,8 +101,11 @@ def summarise(result: RunResult, windows=None) -> Summary:
     longer, and the last 100, labelled by their range (``"episodes 901-1000"``). ``windows``: a
     list of ``(label, first, last)``. The per-seed window mean is the unit of the CI; with one seed
     there is no interval (``ci95`` is ``None``, the table says "n = 1"). Also the seeds that
-    diverged (excluded). ``str()`` of the result is the Markdown table.
+    diverged (excluded). ``str()`` of the result is the Markdown table. Episodes are numbered in
+    the order each learner started them (:mod:`dcob_jax.results.episode_order`; with one episode
+    in flight, the order they ran).
     """
+    result = in_start_order(result)
     e = result.returns.shape[1]
     if windows is None:
         windows = default_windows(e)
