@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import dcob
+from dcob_jax.environment import StepFlags
 from dcob_jax.ngnet import BasisSet
 
 
@@ -57,12 +58,9 @@ class ActionPlan(NamedTuple):
     own_reference: jnp.ndarray
 
     @property
-    def mode(self):
-        """The int32 command code of ``Task.step`` (environment.py): bit 0 = ``direct`` or
-        ``free_uncontrolled`` (no set has both: radial sets are navigation's, grids the
-        humanoid's), bit 1 = ``own_reference``."""
-        return ((self.direct | self.free_uncontrolled).astype(jnp.int32)
-                + 2 * self.own_reference.astype(jnp.int32))
+    def flags(self) -> StepFlags:
+        """The plan's named flags, as ``Task.step`` reads them."""
+        return StepFlags(self.direct, self.free_uncontrolled, self.own_reference)
 
 
 def step_reference(plan: ActionPlan, i, q_now, dt: float, offset: int):

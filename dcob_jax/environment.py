@@ -18,6 +18,24 @@ from typing import Any, Callable, NamedTuple
 import jax.numpy as jnp
 
 
+class StepFlags(NamedTuple):
+    """How a task reads an action's command at every step (bool scalars; the action plan's named
+    flags, :attr:`dcob_jax.action_sets.ActionPlan.flags`). A task reads the flags that concern
+    it and ignores the others.
+
+    direct:            the command is the control itself, not a reference to track (navigation's
+                       radial actions, eq. 26)
+    free_uncontrolled: the humanoid's uncontrolled joints follow their own angle instead of
+                       holding 0 (grid 'free', humanoid.md §11.2)
+    own_reference:     every driven joint adds the displacement to its own angle, the mirrored
+                       ones included (grid 'per_tick', the original's command)
+    """
+
+    direct: jnp.ndarray
+    free_uncontrolled: jnp.ndarray
+    own_reference: jnp.ndarray
+
+
 class StepOut(NamedTuple):
     """What one task step reports (scalars)."""
 
@@ -33,9 +51,10 @@ class Task(NamedTuple):
     reset(key) -> state                     the episode's start state
     observe(state) -> x (state_dim,)         the decision state (the RL state x of the paper)
     begin_action(state) -> state             called when an action starts (per-action latches)
-    step(state, ref (command_dim,), mode) -> (state, StepOut)
-                                             one step under the action's command
-    step_masked(state, ref, mode, on) -> (state, StepOut)
+    step(state, ref (command_dim,), flags) -> (state, StepOut)
+                                             one step under the action's command, read as
+                                             :class:`StepFlags` say
+    step_masked(state, ref, flags, on) -> (state, StepOut)
                                              optional: ``step`` where ``on``, and where not any
                                              cheap state (the runner masks its outputs and never
                                              reads that world again); lets an engine skip the
@@ -52,9 +71,9 @@ class Task(NamedTuple):
     reset: Callable[[Any], Any]
     observe: Callable[[Any], jnp.ndarray]
     begin_action: Callable[[Any], Any]
-    step: Callable[[Any, jnp.ndarray, jnp.ndarray], tuple[Any, StepOut]]
+    step: Callable[[Any, jnp.ndarray, StepFlags], tuple[Any, StepOut]]
     info: dict  # static facts for metadata (preset, flags)
     # True when reset(key) ignores its key: the runner then computes the start state once per
     # run instead of at every decision.
     deterministic_reset: bool = False
-    step_masked: Callable[[Any, jnp.ndarray, jnp.ndarray, jnp.ndarray], tuple[Any, StepOut]] | None = None
+    step_masked: Callable[[Any, jnp.ndarray, StepFlags, jnp.ndarray], tuple[Any, StepOut]] | None = None

@@ -5,9 +5,9 @@ pushes it radially outward, ten walls (in the original's order) deflect or stop 
 (eqs. 17–20) pays +1 once for reaching the goal, −0.5 once for leaving the plane [−1, 1]² and a
 step cost of 25·‖u‖²·δt. Episode ends are deferred to the end of the current action by the runner.
 
-Command modes (the ``mode`` of Task.step, i.e. ActionPlan.mode): 0 = follow a reference,
-u = q_d − x (DCOB, eq. 23); 1 = direct, u = the reference itself (radial actions, eq. 26;
-``ActionPlan.direct``).
+The command (``Task.step``'s flags): by default a reference to follow, u = q_d − x (DCOB,
+eq. 23); with ``StepFlags.direct`` the control itself, u = the reference (radial actions,
+eq. 26).
 """
 
 from __future__ import annotations
@@ -33,9 +33,6 @@ GOAL_RADIUS = 0.15  # ρ_g
 STEP_COST = 25.0
 GOAL_REWARD = 1.0
 OUT_PENALTY = 0.5
-
-MODE_TRACK = 0
-MODE_DIRECT = 1
 
 # The original's map kind 0, in its order (navigation.md §4.1): rows (p1x, p1y, p2x, p2y).
 WALLS = np.array([
@@ -166,8 +163,8 @@ def reset(dtype=jnp.float32) -> NavState:
 def make_task(cfg: NavConfig, dtype=jnp.float32) -> Task:
     """The navigation task for the runner. C_p(x) = x, C_d(x) = 0 (eqs. 21–22)."""
 
-    def step(state: NavState, ref, mode):
-        u = jnp.where(mode == MODE_TRACK, ref - state.pos, ref)  # eq. 23 or eq. 26
+    def step(state: NavState, ref, flags):
+        u = jnp.where(flags.direct, ref, ref - state.pos)  # eq. 26 or eq. 23
         return env_step(cfg, state, u)
 
     return Task(

@@ -54,9 +54,9 @@ def run_steps(task: Task, statics: asets.ActionStatics, act: ActionInProgress, r
         q_now = task.observe(env)[c_p]
         ref = asets.step_reference(plan, i, q_now, statics.dt, statics.reference_offset)
         if num_steps == 1 and task.step_masked is not None:
-            env_next, out = task.step_masked(env, ref, plan.mode, on)
+            env_next, out = task.step_masked(env, ref, plan.flags, on)
         else:
-            env_next, out = task.step(env, ref, plan.mode)
+            env_next, out = task.step(env, ref, plan.flags)
         if num_steps == 1:
             env = env_next
         else:

@@ -25,7 +25,10 @@ mujoco = pytest.importorskip("mujoco")
 mjx = pytest.importorskip("mujoco.mjx")
 
 from dcob_jax.presets import humanoid_config  # noqa: E402
+from dcob_jax.environment import StepFlags  # noqa: E402
 from dcob_jax.humanoid import env, model as hm, rewards  # noqa: E402
+
+HOLD_ZERO = StepFlags(*(jnp.zeros((), bool),) * 3)  # every joint but q1…q5 held at 0
 
 PI = math.pi
 
@@ -135,7 +138,7 @@ def jump_rollout(jump_paper):
         s = task.begin_action(s)
 
         def body(s, _):
-            s, out = task.step(s, jnp.zeros(5), jnp.int32(env.MODE_HOLD_ZERO))
+            s, out = task.step(s, jnp.zeros(5), HOLD_ZERO)
             return s, (out, task.observe(s), rewards.touching(s.filt), s.is_jumped, s.fall_paid)
 
         return jax.lax.scan(body, s, None, length=ROLLOUT_TICKS)
@@ -308,23 +311,25 @@ def test_indices_and_mirror(phys_paper):
     np.testing.assert_array_equal(m.actuator_trnid[np.arange(17), 0], driven)
 
 
-@pytest.mark.parametrize("mode", [0, 1, 2, 3])
-def test_control_targets(phys_paper, mode):
+@pytest.mark.parametrize("free,own", [(False, False), (True, False), (False, True), (True, True)])
+def test_control_targets(phys_paper, free, own):
     idx = phys_paper.idx
-    rng = np.random.default_rng(mode)
+    rng = np.random.default_rng(free + 2 * own)
     q17 = rng.normal(size=17).astype(np.float32)
     ref = rng.normal(size=5).astype(np.float32)
-    targets = jax.jit(lambda q, r, mo: hm.control_targets(idx, q, r, mo))
-    got = np.asarray(targets(q17, ref, jnp.int32(mode)))
+    targets = jax.jit(lambda q, r, fl: hm.control_targets(idx, q, r, fl))
+    # direct is navigation's flag: the humanoid ignores it
+    flags = StepFlags(jnp.bool_(True), jnp.bool_(free), jnp.bool_(own))
+    got = np.asarray(targets(q17, ref, flags))
     uncontrolled = [0, 2, 5, 7, 11, 12, 16]
     want = np.zeros(17)
     left, right = np.array([1, 3, 8, 9, 10]), np.array([4, 6, 13, 14, 15])
-    if mode & 2:
+    if own:
         want[left] = ref
         want[right] = q17[right] + (ref - q17[left])
     else:
         want[left] = want[right] = ref
-    want[uncontrolled] = q17[uncontrolled] if mode & 1 else 0.0
+    want[uncontrolled] = q17[uncontrolled] if free else 0.0
     np.testing.assert_allclose(got, want, atol=1e-6)
 
 

@@ -21,6 +21,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+from dcob_jax.environment import StepFlags  # noqa: E402
 from dcob_jax.humanoid import env, model as hm, native, rewards  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 
@@ -272,19 +273,20 @@ def test_diverged():
 
 TICKS = 40
 _REFS = np.random.default_rng(7).uniform(-0.8, 0.8, (TICKS, 5)).astype(np.float32)
-_MODES = np.array(([0] * 10 + [1] * 10) * 2, np.int32)
+_FREE = np.array(([False] * 10 + [True] * 10) * 2)  # grid 'free' on half the ticks
 
 
 def _rollout(task, s0):
     def run(s0):
         def body(s, xs):
-            ref, mode = xs
+            ref, free = xs
             s = task.begin_action(s)
-            s, out = task.step(s, ref, mode)
+            off = jnp.zeros((), bool)
+            s, out = task.step(s, ref, StepFlags(off, free, off))
             return s, (task.observe(s), out.reward, out.terminal, out.diverged,
                        rewards.touching(s.filt))
 
-        return jax.lax.scan(body, s0, (jnp.asarray(_REFS), jnp.asarray(_MODES)))[1]
+        return jax.lax.scan(body, s0, (jnp.asarray(_REFS), jnp.asarray(_FREE)))[1]
 
     return jax.tree.map(np.asarray, jax.jit(run)(s0))
 
@@ -614,7 +616,7 @@ def test_bad_decisions_form():
 
 def test_action_plan_flags_come_from_the_specs():
     """build_action_sets sets the plan's command flags from each spec (no callback into the
-    task); ActionPlan.mode is the Task.step code the tasks already read."""
+    task); ActionPlan.flags are what Task.step reads."""
     from dcob_jax import action_sets as asets
     from dcob_jax.ngnet import make_basis_set
 
@@ -630,11 +632,10 @@ def test_action_plan_flags_come_from_the_specs():
     for i in range(4):
         params = jax.tree.map(lambda a: jnp.asarray(a[i]), bundle.params)
         plan = asets.plan_action(geom, params, st, x, phi, jnp.int32(0))
-        modes.append((bool(plan.direct), bool(plan.free_uncontrolled), bool(plan.own_reference),
-                      int(plan.mode)))
-    assert modes == [(False, False, False, 0), (False, False, False, 0), (False, True, False, 1),
-                     (False, True, True, 3)]
-    assert modes[3][3] == env.MODE_FREE | env.MODE_OWN_REFERENCE
+        modes.append(tuple(bool(f) for f in plan.flags))
+        assert plan.flags == StepFlags(plan.direct, plan.free_uncontrolled, plan.own_reference)
+    assert modes == [(False, False, False), (False, False, False), (False, True, False),
+                     (False, True, True)]
     radial = asets.build_action_sets([asets.RadialSet(4, 5)], basis, np.ones(2),
                                      asets.ActionStatics((0, 1), None, 0.01, "l2", 1))
     assert bool(radial.params.table_direct[0])

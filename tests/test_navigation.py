@@ -99,7 +99,7 @@ def _run_open_loop(reference_dat, cfg, spec, actions, max_actions=None):
             s, r, ev, term = c
             go = i < pl.n_steps
             ref = asets.step_reference(pl, i, s.pos, task.dt, st.reference_offset)
-            s2, o = task.step(s, ref, pl.mode)
+            s2, o = task.step(s, ref, pl.flags)
             s = jax.tree.map(lambda u, v: jnp.where(go, u, v), s2, s)
             return (s, r + go * o.reward, ev | (go & (o.terminal | o.truncated)),
                     term | (go & o.terminal)), None

@@ -19,11 +19,11 @@ Where each quantity comes from (chosen once, for both presets and both tasks):
 Time is the integer physics-step counter ``k`` of the episode (t = k·δt); it is never accumulated
 in floating point.
 
-Command modes (``ActionPlan.mode``, from the plan's ``free_uncontrolled`` and ``own_reference``
-flags; see :func:`dcob_jax.humanoid.model.control_targets`):
-0 = the 7 uncontrolled joints hold target 0 (DCOB; grid 'hold_zero'); 1 = they get their current
-angle (grid 'free'). Bit 1 (value 2) additionally re-references every driven joint to its own
-current angle (the original's per-tick grid command, §11.2).
+The command (``Task.step``'s :class:`~dcob_jax.environment.StepFlags`; see
+:func:`dcob_jax.humanoid.model.control_targets`): the 7 uncontrolled joints hold target 0 (DCOB;
+grid 'hold_zero') or, with ``free_uncontrolled``, get their current angle (grid 'free');
+``own_reference`` re-references every driven joint to its own current angle (the original's
+per-tick grid command, §11.2). ``direct`` is navigation's and is not read here.
 
 The task's arithmetic (contact flags and filter, rewards, end events) is in
 :mod:`dcob_jax.humanoid.rewards`, composed by
@@ -53,11 +53,6 @@ from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.environment import StepOut, Task
 from dcob_jax.humanoid import model as hm
 from dcob_jax.humanoid.rewards import StepCarry, after_physics_step
-
-# ----- command modes (ActionPlan.mode) -------------------------------------------------------
-MODE_HOLD_ZERO = 0
-MODE_FREE = 1
-MODE_OWN_REFERENCE = 2  # bit, see model.control_targets
 
 
 # ----- the task state ------------------------------------------------------------------------
@@ -135,13 +130,13 @@ def make_task(cfg: HumanoidConfig, phys: hm.Physics | None = None, *, backend: s
     def initial_data():
         return jax.tree.map(jnp.asarray, data0)
 
-    def step(state: HumanoidState, ref, mode):
-        """One 5-ms tick under the 5-D command ref and command mode (§9, §10.6 steps 2–3)."""
+    def step(state: HumanoidState, ref, flags):
+        """One 5-ms tick under the 5-D command ref, read as ``flags`` say (§9, §10.6 steps 2–3)."""
         # a diverged world restarts its physics from the standing pose (it stays flagged)
         data = jax.tree.map(lambda a, b: jnp.where(state.diverged, a, b),
                             initial_data(), state.data)
         dtype = data.qpos.dtype
-        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), mode)
+        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), flags)
         data = data.replace(ctrl=target[act_joint])
 
         def physics_step(carry, _):
@@ -270,12 +265,12 @@ def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
             out = (out[0], *(jax.lax.bitcast_convert_type(a, jnp.float64) for a in out[1:]))
         return out
 
-    def step_masked(state: HumanoidState, ref, mode, on):
+    def step_masked(state: HumanoidState, ref, flags, on):
         """One 5-ms tick (§9, §10.6 steps 2–3), its physics on C MuJoCo where ``on``."""
         data = jax.tree.map(lambda a, b: jnp.where(state.diverged, a, b),
                             initial_data(), state.data)
         dtype = data.qpos.dtype
-        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), mode)
+        target = hm.control_targets(idx, data.qpos[qadr], ref.astype(dtype), flags)
         bits, qpos, qvel, dist, u = physics(data.bits, target, on)
 
         def physics_step(c, obs):
@@ -285,8 +280,8 @@ def _make_native_task(cfg: HumanoidConfig, threads: int) -> Task:
         c, _ = jax.lax.scan(physics_step, _tick_carry(state, dtype), (qpos, qvel, dist, u))
         return _end_tick(state, NativeData(bits, qpos[-1], qvel[-1]), c)
 
-    def step(state: HumanoidState, ref, mode):
-        return step_masked(state, ref, mode, jnp.ones((), bool))
+    def step(state: HumanoidState, ref, flags):
+        return step_masked(state, ref, flags, jnp.ones((), bool))
 
     info = _info(cfg, "native", threads=threads, engine=f"mujoco {mujoco_version()}",
                  formulation=("Euler + joint damping K_d + K_d·q̇ actuators (native.py)"

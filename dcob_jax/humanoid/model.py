@@ -382,19 +382,19 @@ def state_vector(idx: Indices, qpos, qvel):
         qvel[dr:dr + 3], world_angular_velocity(quat, qvel[dr + 3:dr + 6]), qvel[idx.q5_dof]])
 
 
-def control_targets(idx: Indices, q17, ref, mode):
+def control_targets(idx: Indices, q17, ref, flags):
     """The 17 PD targets of a tick, in joint order J0…J16 (§4, §9, §11.2).
 
-    ref (5,) is the target of q1…q5, mirrored by T. ``mode`` (int32) bit 0: the 7 uncontrolled
-    joints get target 0 (clear, 'hold_zero') or their current angle q17 at the tick start
-    (set, 'free'). Bit 1 (value 2, own re-reference): ref is read as C_p(x) + Δq and every driven
-    joint j gets q_j + (T·Δq)_j — its own current angle plus the displacement, the original's
-    per-tick grid command; without bit 1 the mirrored joints get the left side's value T·ref.
+    ref (5,) is the target of q1…q5, mirrored by T. ``flags`` (:class:`dcob_jax.environment.
+    StepFlags`): the 7 uncontrolled joints get target 0 ('hold_zero') or, with
+    ``free_uncontrolled``, their current angle q17 at the tick start ('free'). With
+    ``own_reference`` ref is read as C_p(x) + Δq and every driven joint j gets q_j + (T·Δq)_j —
+    its own current angle plus the displacement, the original's per-tick grid command; without
+    it the mirrored joints get the left side's value T·ref.
     """
     t = jnp.asarray(idx.mirror, q17.dtype)
     ctl = jnp.asarray(idx.controlled_mask, q17.dtype)
-    free = (mode & 1) == 1
-    own = (mode & 2) == 2
+    free, own = flags.free_uncontrolled, flags.own_reference
     driven = jnp.where(own, ctl * q17 + t @ (ref - q17[jnp.asarray(CONTROLLED)]), t @ ref)
     rest = jnp.where(free, q17, jnp.zeros_like(q17)) * (1.0 - ctl)
     return driven + rest

@@ -200,7 +200,7 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
     def tick(c: _Replay):
         q_now = task.observe(c.env)[c_p]
         ref = asets.step_reference(c.plan, c.i, q_now, statics.dt, statics.reference_offset)
-        env, out = task.step(c.env, ref, c.plan.mode)
+        env, out = task.step(c.env, ref, c.plan.flags)
         i = c.i + 1
         term, trunc = c.term | out.terminal, c.trunc | out.truncated
         ended = i >= c.plan.n_steps
