@@ -647,3 +647,22 @@ def test_standing_hold_skyai(jump_skyai):
     np.testing.assert_allclose(x[0], 0.242074, atol=1e-5)
     np.testing.assert_allclose(x[1:5], (0.9999887, 0, 0.0047642, 0), atol=1e-4)
     assert not np.asarray(term).any()
+
+
+def test_the_time_limit_has_one_source():
+    """Task.max_episode_steps (ticks, what the replay reports) is the tick in which the truncating
+    physics-step limit falls, at the spec's step and at the long-run one."""
+    from dcob_jax.presets import LONG_RUN
+
+    for cfg in (humanoid_config("crawl", "paper"), humanoid_config("jump", "skyai", **LONG_RUN)):
+        steps = rewards.time_limit_physics_steps(cfg)
+        assert rewards.time_limit_ticks(cfg) == -(-steps // cfg.substeps)
+        assert rewards.time_limit_ticks(cfg) * cfg.tick_s == pytest.approx(cfg.time_limit_s)
+
+
+def test_contact_filter_init_is_computed_once_per_step_size():
+    rewards._unit_init.cache_clear()
+    a = rewards.contact_filter_unit_init(0.0002)
+    b = rewards.contact_filter_unit_init(0.0002)
+    assert rewards._unit_init.cache_info().hits == 1 and a is not b  # callers get their own copy
+    np.testing.assert_allclose(a, [-1.635e-4, 1.000463], rtol=1e-3)

@@ -52,7 +52,7 @@ from mujoco import mjx
 from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.environment import StepOut, Task
 from dcob_jax.humanoid import model as hm
-from dcob_jax.humanoid.rewards import StepCarry, after_physics_step
+from dcob_jax.humanoid.rewards import StepCarry, after_physics_step, time_limit_ticks
 
 
 # ----- the task state ------------------------------------------------------------------------
@@ -209,7 +209,7 @@ def _task(cfg: HumanoidConfig, idx: hm.Indices, initial_data, step, info) -> Tas
     return Task(
         name=f"humanoid_{cfg.task}", state_dim=21, command_dim=5, dt=cfg.tick_s,
         c_p=(5, 6, 7, 8, 9), c_d=(16, 17, 18, 19, 20),
-        max_episode_steps=int(round(cfg.time_limit_s / cfg.tick_s)),
+        max_episode_steps=time_limit_ticks(cfg),
         reset=reset, observe=observe, begin_action=begin_action, step=step, info=info,
         deterministic_reset=True)
 

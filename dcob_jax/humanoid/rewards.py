@@ -13,6 +13,7 @@ End events only raise flags; the runner defers the episode end to the end of the
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -66,15 +67,21 @@ def contact_filter_unit_init(dt: float) -> np.ndarray:
     """(v1, v2) after the initialisation (§7.3) with input 1, from (0, 0), float64.
 
     The filter is linear and starts at rest, so the initialisation with a raw flag c is exactly
-    c·(this vector): (−1.635·10⁻⁴, 1.000463) at δt = 0.2 ms.
+    c·(this vector): (−1.635·10⁻⁴, 1.000463) at δt = 0.2 ms. Computed once per δt (a Python loop
+    of 2/(f·δt) updates; the physics step calls it at every trace).
     """
+    return np.array(_unit_init(float(dt)))
+
+
+@functools.lru_cache(maxsize=None)
+def _unit_init(dt: float) -> tuple[float, float]:
     a = contact_filter_coefficient(dt)
     v1 = v2 = 0.0
     for _ in range(contact_filter_init_steps(dt)):
         e = 1.0 - v2 - FILTER_INV_Q * v1
         v1 = v1 + a * e
         v2 = v2 + a * v1
-    return np.array([v1, v2])
+    return v1, v2
 
 
 def touching(v):
@@ -99,8 +106,14 @@ class StepCarry(NamedTuple):
 
 
 def time_limit_physics_steps(cfg: HumanoidConfig) -> int:
-    """The time limit in physics steps (crawl 20 s: 100,000; jump 5 s: 25,000)."""
+    """The time limit in physics steps, the one that truncates an episode (crawl 20 s at 0.2 ms:
+    100,000; jump 5 s: 25,000)."""
     return int(round(cfg.time_limit_s / cfg.physics_dt))
+
+
+def time_limit_ticks(cfg: HumanoidConfig) -> int:
+    """The control tick in which :func:`time_limit_physics_steps` falls (``Task.max_episode_steps``)."""
+    return -(-time_limit_physics_steps(cfg) // cfg.substeps)
 
 # ----- the task's arithmetic, one world, one physics step -------------------------------------
 
