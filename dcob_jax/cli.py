@@ -19,6 +19,7 @@ import ast
 import json
 import os
 import sys
+import tempfile
 import time
 import zipfile
 
@@ -100,10 +101,13 @@ def _main(prog: str, parser: argparse.ArgumentParser, body, argv) -> int:
 def _run(exp, args, out: str, name: str, overrides: dict, **kw):
     """``runner.run`` with the runner's input and checkpoint errors as one line."""
     from dcob_jax import runner
+    from dcob_jax.runner.outdir import OutDirRefused
 
     try:
         return runner.run(exp, out_dir=out, name=name, slots_per_chunk=args.slots_per_chunk,
                           resume=not args.no_resume, progress=not args.quiet, **kw)
+    except OutDirRefused as e:
+        raise UsageError(e.line("--out", "--no-resume")) from None
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     except zipfile.BadZipFile as e:
@@ -111,17 +115,63 @@ def _run(exp, args, out: str, name: str, overrides: dict, **kw):
         raise UsageError(f"checkpoint {ckpt} is unreadable ({e}); --no-resume starts over") from None
 
 
+def _drawn(res, out: str, name: str, suffix: str) -> bool:
+    """Whether to write ``<name><suffix>``: always after a run that ran; after a finished run
+    found in ``out`` (nothing ran: :mod:`dcob_jax.runner.outdir`) only where it is missing."""
+    from dcob_jax.runner import outdir
+
+    return not res.info.get("reused") or outdir.missing(out, name, suffix)
+
+
+def _draw_missing(res, out: str, stem: str, suffixes, draw) -> None:
+    """``draw(folder)`` writes ``<stem><suffix>`` for every suffix at once; here only the missing
+    ones of a reused result land in ``out`` (drawn beside it, then moved)."""
+    from dcob_jax.runner import outdir
+
+    if not res.info.get("reused"):
+        draw(out)
+        return
+    lacking = [s for s in suffixes if outdir.missing(out, stem, s)]
+    if not lacking:
+        return
+    with tempfile.TemporaryDirectory(dir=out, prefix=".draw-") as tmp:
+        draw(tmp)
+        for s in lacking:
+            os.replace(os.path.join(tmp, stem + s), os.path.join(out, stem + s))
+
+
+def _claim(exp, args, out: str, name: str, need=()) -> None:
+    """The output-folder rule (:func:`dcob_jax.runner.outdir.claim`, which ``runner.run`` applies
+    again) before anything is said or compiled: a refusal is the command's one line."""
+    from dcob_jax.runner.outdir import OutDirRefused, claim
+
+    try:
+        claim(out, name, resume=not args.no_resume, metadata=exp.metadata,
+              slots_per_chunk=args.slots_per_chunk, need=need)
+    except OutDirRefused as e:
+        raise UsageError(e.line("--out", "--no-resume")) from None
+
+
 def _write_summary(out: str, name: str, heading: str, rows, res, wall: float) -> str:
     from dcob_jax.results import format_summary
 
     table = format_summary(rows)
-    with open(os.path.join(out, name + "_summary.md"), "w") as f:
-        f.write(f"# {heading}\n\nMean return per episode over each window, mean over seeds ± 95 % "
-                f"confidence half-width (\"n = 1\": one seed, no interval).\n\n{table}\n")
-    with open(os.path.join(out, name + "_summary.json"), "w") as f:
-        json.dump(dict(rows=list(rows), wall_s=wall, compile_s=res.info["compile_s"],
-                       run_s=res.info["run_s"]), f, indent=1)
+    if _drawn(res, out, name, "_summary.md"):
+        with open(os.path.join(out, name + "_summary.md"), "w") as f:
+            f.write(f"# {heading}\n\nMean return per episode over each window, mean over seeds ± 95 % "
+                    f"confidence half-width (\"n = 1\": one seed, no interval).\n\n{table}\n")
+    if _drawn(res, out, name, "_summary.json"):
+        with open(os.path.join(out, name + "_summary.json"), "w") as f:
+            json.dump(dict(rows=list(rows), wall_s=wall, compile_s=res.info["compile_s"],
+                           run_s=res.info["run_s"]), f, indent=1)
     return table
+
+
+def _finished_note(prog: str, res, out: str, name: str) -> None:
+    if res.info.get("reused"):
+        print(f"{prog}: {out} holds this run, finished: nothing ran and no file of it was "
+              f"replaced (only missing plots and summaries are drawn); --no-resume runs it again",
+              file=sys.stderr, flush=True)
 
 
 # ----- dcob-nav ------------------------------------------------------------------------------
@@ -177,6 +227,7 @@ def _nav(args) -> int:
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
     check_out_dir(args.out)
+    _claim(exp, args, args.out, args.name)
     _enable_compilation_cache()
     from dcob_jax.plots import plot_learning_curves
     from dcob_jax.results import summarise
@@ -185,10 +236,12 @@ def _nav(args) -> int:
     with out_dir_lock(args.out, args.name, "dcob-nav"):
         res = _run(exp, args, args.out, args.name, overrides)
     wall = time.perf_counter() - t0
+    _finished_note("dcob-nav", res, args.out, args.name)
     rows = summarise(res)
-    png = plot_learning_curves(
-        res, os.path.join(args.out, args.name + ".png"), smooth=args.smooth,
-        bounds=nav_return_bounds(cfg), title=f"navigation, {args.preset} preset, mean of {args.seeds} runs")
+    png = os.path.join(args.out, args.name + ".png")
+    if _drawn(res, args.out, args.name, ".png"):
+        plot_learning_curves(res, png, smooth=args.smooth, bounds=nav_return_bounds(cfg),
+                             title=f"navigation, {args.preset} preset, mean of {args.seeds} runs")
     table = _write_summary(args.out, args.name, f"Navigation comparison ({args.preset} preset, "
                            f"{args.seeds} seeds, {args.episodes} episodes)", rows, res, wall)
     print(table)
@@ -329,6 +382,7 @@ def _humanoid_one(args, out: str, cfg, names, overrides: dict, threads: int) -> 
             parts = part_seeds and [(ckpt, build(seeds)) for ckpt, seeds in part_seeds]
     except ValueError as e:
         raise UsageError(_flag_message(e, overrides)) from None
+    _claim(exp, args, out, args.task, need=("_theta.npz",))
     t0 = time.perf_counter()
     print(f"[{args.task}] {len(names) * len(args.seeds)} learners, "
           f"backend {args.backend}" + (f" ({threads} threads)" if args.backend == "native" else "")
@@ -353,12 +407,20 @@ def _report(args, out: str, res, wall: float) -> int:
     if not res.info.get("complete", True):
         print(f"stopped after --max-minutes or --max-chunks with {int(res.completed.sum())} episodes complete; "
               f"run the same command again to continue", file=sys.stderr)
+    _finished_note("dcob-humanoid", res, out, args.task)
     rows = summarise(res)
-    png = plot_learning_curves(res, os.path.join(out, args.task + ".png"), smooth=args.smooth,
-                               title=f"{args.task}, {args.preset} preset, mean of {len(args.seeds)} runs")
+    png = os.path.join(out, args.task + ".png")
+    if _drawn(res, out, args.task, ".png"):
+        plot_learning_curves(res, png, smooth=args.smooth,
+                             title=f"{args.task}, {args.preset} preset, mean of {len(args.seeds)} runs")
     table = _write_summary(out, args.task, f"Humanoid {args.task} ({args.preset} preset, "
                            f"{len(args.seeds)} seeds, {res.returns.shape[1]} episodes)", rows, res, wall)
-    fig = figure_report(res, task=args.task, out_dir=out, stem=args.task + "_figure")
+    stem = args.task + "_figure"
+    _draw_missing(res, out, stem, (".png", ".md", ".json"),
+                  lambda d: figure_report(res, task=args.task, out_dir=d, stem=stem))
+    from dcob_jax.runner.outdir import read_json
+
+    fig = read_json(os.path.join(out, stem + ".json")) or {}
     print(table)
     for c in fig.get("claims", []):
         print(f"claim {c['id']}: {c['verdict']} — {c['paper']}")
@@ -376,7 +438,12 @@ def _humanoid_parts(args, out: str, cfg) -> int:
     from dcob_jax import parts as figure_parts
     from dcob_jax.results.merge import merge_run_dirs
 
-    plan = figure_parts.plan(args, out, usable_cpus())
+    from dcob_jax.runner.outdir import OutDirRefused, load_finished
+
+    try:
+        plan = figure_parts.plan(args, out, usable_cpus())
+    except OutDirRefused as e:
+        raise UsageError(e.line("--out", "--no-resume")) from None
     print(f"[{args.task}] {len(plan)} parts of {len(args.seeds)} seeds, native backend, "
           f"physics {cfg.physics_dt * 1e3:g} ms, contacts {cfg.self_collision}, Newton "
           f"{cfg.solver_iterations}/{cfg.ls_iterations}; merged into {out}", file=sys.stderr, flush=True)
@@ -395,7 +462,7 @@ def _humanoid_parts(args, out: str, cfg) -> int:
         if all(os.path.isfile(os.path.join(p["dir"], args.task + ".npz")) for p in plan):
             merge()  # what the parts saved, merged, so the figure so far can be drawn
         raise
-    res = merge()
+    res = load_finished(out, args.task) if plan[0].get("finished") else merge()
     if any(c == 130 for c in codes):  # a part was interrupted from outside
         raise KeyboardInterrupt
     return _report(args, out, res, time.perf_counter() - t0)

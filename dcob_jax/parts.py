@@ -101,6 +101,7 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
     groups = cpu_groups(cpus, n, threads)
     parts = [dict(seeds=s, dir=part_dir(out, s), cpus=None if groups is None else groups[i],
                   threads=threads) for i, s in enumerate(split_seeds(args.seeds, n))]
+    parts[0]["finished"] = _check_out(out, args.task, parts, args.no_resume)
     planned = {os.path.basename(p["dir"]) for p in parts}
     parts_root = os.path.join(out, "parts")
     old = sorted(d for d in (os.listdir(parts_root) if os.path.isdir(parts_root) else ())
@@ -111,6 +112,31 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
                          f"not of the {n} parts {', '.join(sorted(planned))} asked for; rerun with "
                          f"the --parts and --seeds that made them, or add --no-resume to start over")
     return parts
+
+
+def _check_out(out: str, task: str, parts: list[dict], no_resume: bool) -> bool:
+    """The output-folder rule (:mod:`dcob_jax.runner.outdir`) for the merged figure in ``out``:
+    True where ``out`` holds a finished figure whose parts are all finished there too (each part
+    then checks its settings and runs nothing, and the merged files are kept as they are); False
+    where there is nothing of ``task`` in ``out`` or the parts can continue (each has its
+    checkpoint or its finished results); an OutDirRefused (one line) otherwise."""
+    from dcob_jax.runner import outdir
+
+    files = outdir.present(out, task)
+    if not files or no_resume:
+        return False
+    done = [bool((outdir.read_json(os.path.join(p["dir"], task + ".json")) or {}).get("complete"))
+            for p in parts]
+    ckpt = [os.path.isfile(os.path.join(p["dir"], task + ".ckpt.npz")) for p in parts]
+    meta = outdir.read_json(os.path.join(out, task + ".json")) or {}
+    if meta.get("complete") and all(done):
+        return True
+    if all(d or c for d, c in zip(done, ckpt)):
+        return False
+    lost = [os.path.basename(p["dir"]) for p, d, c in zip(parts, done, ckpt) if not (d or c)]
+    raise outdir.OutDirRefused(out, files, f"{'a finished' if meta.get('complete') else 'an unfinished'} "
+                               f"figure whose parts {', '.join(lost)} have neither a checkpoint nor "
+                               f"finished results there (they cannot be continued)")
 
 
 class _Watch:

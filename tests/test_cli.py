@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -45,9 +46,10 @@ def test_nav_command_end_to_end(tmp_path, capsys):
     assert "| DCOB | 2 |" in capsys.readouterr().out
     summary = json.loads((out / "nav_summary.json").read_text())
     assert list(summary["rows"][0])[3:] == ["episodes 1-4"]  # the one window a 4-episode run has
-    # a second call resumes the finished run instead of recomputing it
+    # a second call finds the finished run: it recomputes nothing and rewrites no file
+    before = {f: (out / f).read_bytes() for f in os.listdir(out)}
     assert nav_main(argv) == 0
-    assert json.loads((out / "nav.json").read_text())["resumed_from_chunk"] >= 1
+    assert {f: (out / f).read_bytes() for f in before} == before
 
 
 def test_nav_return_bounds_hold_the_returns():
@@ -233,7 +235,7 @@ def test_humanoid_writes_summary_json_and_plot(tmp_path, capsys, monkeypatch):
     import dcob_jax.runner
     from test_summary import fake_result
 
-    monkeypatch.setattr(dcob_jax.experiments, "humanoid_experiment", lambda *a, **k: "exp")
+    monkeypatch.setattr(dcob_jax.experiments, "humanoid_experiment", lambda *a, **k: SimpleNamespace(metadata={}))
     res = fake_result(np.full((3, 5), -4.0), names=("DCOB", "GRID3", "GRID5"))
     monkeypatch.setattr(dcob_jax.runner, "run", lambda exp, **k: res)
     out = tmp_path / "jump"
