@@ -25,7 +25,7 @@ import zipfile
 
 from dcob_jax.cli_common import (UsageError, _compact, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
                                  _seed_list, _Parser, check_out_dir, import_mjx, out_dir_lock, pin_cpus,
-                                 quiet_warp, usable_cpus)
+                                 quiet_warp, run_command, usable_cpus)
 
 
 # library parameter names -> the flag a user typed
@@ -79,29 +79,20 @@ def _enable_compilation_cache() -> None:
 
 
 def _main(prog: str, parser: argparse.ArgumentParser, body, argv) -> int:
-    """Parse, run ``body(args)``, and turn bad input and Ctrl-C into one line each."""
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as e:  # --help (0) or a bad flag (2, its line already printed)
-        return e.code if isinstance(e.code, int) else 2
-    try:
-        return body(args)
-    except UsageError as e:
-        if os.environ.get("DCOB_JAX_DEBUG"):  # the traceback behind the line
-            raise
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
+    """Parse, run ``body(args)``, and turn bad input and Ctrl-C into one line each
+    (:func:`dcob_jax.cli_common.run_command`)."""
+    def interrupted(args, e):
         out = getattr(args, "out", None) or os.path.join("runs", getattr(args, "task", ""))
-        print(f"\n{prog}: interrupted; the chunks completed so far are saved in {out}: run the same "
-              f"command again to resume from there (add --no-resume to start over)", file=sys.stderr)
-        return 130
+        return (f"interrupted; the chunks completed so far are saved in {out}: run the same "
+                f"command again to resume from there (add --no-resume to start over)")
+
+    return run_command(prog, parser, body, argv, interrupted)
 
 
 def _run(exp, args, out: str, name: str, overrides: dict, **kw):
     """``runner.run`` with the runner's input and checkpoint errors as one line."""
     from dcob_jax import runner
-    from dcob_jax.runner.outdir import OutDirRefused
+    from dcob_jax.results.outdir import OutDirRefused
 
     try:
         return runner.run(exp, out_dir=out, name=name, slots_per_chunk=args.slots_per_chunk,
@@ -117,8 +108,8 @@ def _run(exp, args, out: str, name: str, overrides: dict, **kw):
 
 def _drawn(res, out: str, name: str, suffix: str) -> bool:
     """Whether to write ``<name><suffix>``: always after a run that ran; after a finished run
-    found in ``out`` (nothing ran: :mod:`dcob_jax.runner.outdir`) only where it is missing."""
-    from dcob_jax.runner import outdir
+    found in ``out`` (nothing ran: :mod:`dcob_jax.results.outdir`) only where it is missing."""
+    from dcob_jax.results import outdir
 
     return not res.info.get("reused") or outdir.missing(out, name, suffix)
 
@@ -126,7 +117,7 @@ def _drawn(res, out: str, name: str, suffix: str) -> bool:
 def _draw_missing(res, out: str, stem: str, suffixes, draw) -> None:
     """``draw(folder)`` writes ``<stem><suffix>`` for every suffix at once; here only the missing
     ones of a reused result land in ``out`` (drawn beside it, then moved)."""
-    from dcob_jax.runner import outdir
+    from dcob_jax.results import outdir
 
     if not res.info.get("reused"):
         draw(out)
@@ -141,9 +132,9 @@ def _draw_missing(res, out: str, stem: str, suffixes, draw) -> None:
 
 
 def _claim(exp, args, out: str, name: str, need=()) -> None:
-    """The output-folder rule (:func:`dcob_jax.runner.outdir.claim`, which ``runner.run`` applies
+    """The output-folder rule (:func:`dcob_jax.results.outdir.claim`, which ``runner.run`` applies
     again) before anything is said or compiled: a refusal is the command's one line."""
-    from dcob_jax.runner.outdir import OutDirRefused, claim
+    from dcob_jax.results.outdir import OutDirRefused, claim
 
     try:
         claim(out, name, resume=not args.no_resume, metadata=exp.metadata,
@@ -290,7 +281,7 @@ def _humanoid_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
                    help="episodes each learner runs at once (1: the paper's algorithm)")
     p.add_argument("--long-run", action="store_true",
-                   help="the recommended long-run physics: contact pairs, 0.5 ms, Newton 4/4")
+                   help="the long-run physics: contact pairs, 0.5 ms, Newton 4/4")
     p.add_argument("--decisions", default="auto", choices=("auto", "batched", "gathered"), metavar="FORM",
                    help="gathered (fast on CPU cores), batched (GPU) or auto (by device)")
     p.add_argument("--max-minutes", type=float, default=None, metavar="M",
@@ -418,7 +409,7 @@ def _report(args, out: str, res, wall: float) -> int:
     stem = args.task + "_figure"
     _draw_missing(res, out, stem, (".png", ".md", ".json"),
                   lambda d: figure_report(res, task=args.task, out_dir=d, stem=stem))
-    from dcob_jax.runner.outdir import read_json
+    from dcob_jax.results.outdir import read_json
 
     fig = read_json(os.path.join(out, stem + ".json")) or {}
     print(table)
@@ -438,7 +429,7 @@ def _humanoid_parts(args, out: str, cfg) -> int:
     from dcob_jax import parts as figure_parts
     from dcob_jax.results.merge import merge_run_dirs
 
-    from dcob_jax.runner.outdir import OutDirRefused, load_finished
+    from dcob_jax.results.outdir import OutDirRefused, load_finished
 
     try:
         plan = figure_parts.plan(args, out, usable_cpus())

@@ -14,7 +14,47 @@ import tempfile
 
 
 class UsageError(ValueError):
-    """Bad input found after parsing; printed as one ``error:`` line, exit status 2."""
+    """Bad input found after parsing; printed as one ``PROG: error:`` line, exit status 2. The one
+    usage-error type of every command (``dcob-nav``, ``dcob-humanoid``, ``dcob-ngnet-em``,
+    ``dcob-replay``)."""
+
+
+def run_command(prog: str, parser: argparse.ArgumentParser, body, argv, on_interrupt=None) -> int:
+    """The one convention of every command: parse (a bad flag is one line, exit 2; ``--help``
+    exit 0), run ``body(args)``, and turn a :class:`UsageError` into ``PROG: error: …`` (exit
+    2), an OSError into ``PROG: error: …`` (exit 1) and Ctrl-C into ``on_interrupt(args)``'s line
+    (exit 130). ``DCOB_JAX_DEBUG=1`` shows the traceback behind a line instead."""
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a bad flag (2, its line already printed)
+        return e.code if isinstance(e.code, int) else 2
+    try:
+        return body(args)
+    except UsageError as e:
+        if os.environ.get("DCOB_JAX_DEBUG"):
+            raise
+        print(f"{prog}: error: {one_line(e)}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a disk full, a folder removed mid-run: not the user's input
+        if os.environ.get("DCOB_JAX_DEBUG"):
+            raise
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"{prog}: error: {e.strerror or e}{where}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as e:
+        line = on_interrupt(args, e) if on_interrupt else "interrupted"
+        print(f"\n{prog}: {line}", file=sys.stderr)
+        return 130
+
+
+def one_line(msg) -> str:
+    """A message as one line, without library advice meant for programmers (numpy's
+    ``allow_pickle``)."""
+    text = " ".join(str(msg).split())
+    if "allow_pickle" in text:
+        text = text.split("Cannot load file containing pickled data")[0].rstrip(" ;:(") or \
+            "not a file this program wrote (it holds pickled objects)"
+    return text
 
 
 class _Parser(argparse.ArgumentParser):
@@ -25,15 +65,17 @@ class _Parser(argparse.ArgumentParser):
 
 
 class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
-    """One line per option with its default (defaults of None or False are left unsaid: the help
-    text says what leaving the option out means)."""
+    """One line per option with its default (a switch's is 'off'; a default of None is left
+    unsaid: the help text says what leaving the option out means)."""
 
     def __init__(self, prog):
         super().__init__(prog, max_help_position=30, width=max(110, shutil.get_terminal_size().columns))
 
     def _get_help_string(self, action):
-        if action.default in (None, False):
+        if action.default is None or "(default" in (action.help or ""):
             return action.help
+        if action.default is False:  # a switch
+            return f"{action.help} (default: off)"
         return super()._get_help_string(action)
 
 

@@ -115,12 +115,12 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
 
 
 def _check_out(out: str, task: str, parts: list[dict], no_resume: bool) -> bool:
-    """The output-folder rule (:mod:`dcob_jax.runner.outdir`) for the merged figure in ``out``:
+    """The output-folder rule (:mod:`dcob_jax.results.outdir`) for the merged figure in ``out``:
     True where ``out`` holds a finished figure whose parts are all finished there too (each part
     then checks its settings and runs nothing, and the merged files are kept as they are); False
     where there is nothing of ``task`` in ``out`` or the parts can continue (each has its
     checkpoint or its finished results); an OutDirRefused (one line) otherwise."""
-    from dcob_jax.runner import outdir
+    from dcob_jax.results import outdir
 
     files = outdir.present(out, task)
     if not files or no_resume:

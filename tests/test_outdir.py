@@ -1,4 +1,4 @@
-"""The output-folder rule (dcob_jax.runner.outdir): a run into a folder that holds results either
+"""The output-folder rule (dcob_jax.results.outdir): a run into a folder that holds results either
 continues them (checkpoint, same settings), or, finished, runs nothing and draws only what is
 missing, or stops with one line naming the files and --no-resume / another --out. Every file of a
 copied committed results folder is byte-identical afterwards."""
@@ -96,7 +96,7 @@ def test_an_unfinished_run_without_its_checkpoint_is_not_replaced(tmp_path):
     from dcob_jax import runner
     from dcob_jax.experiments import nav_experiment
     from dcob_jax.presets import nav_config
-    from dcob_jax.runner.outdir import OutDirRefused
+    from dcob_jax.results.outdir import OutDirRefused
 
     exp = nav_experiment(nav_config("paper"), seeds=1, episodes=30, action_sets=["R4"])
     out = str(tmp_path / "lib")

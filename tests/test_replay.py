@@ -370,10 +370,11 @@ def saved_file(tmp_path_factory, cfg, basis):
 def test_cli_errors_name_the_flag(saved_file, tmp_path, args, flag, capsys):
     if args and args[0] != "--theta":
         args = ["--theta", str(saved_file)] + args
-    with pytest.raises(SystemExit) as err:
-        replay_cli.main(args + ["--out", str(tmp_path / "out")])
-    msg = str(err.value)
-    assert msg.startswith(f"error: {flag}") and "\n" not in msg
+    assert replay_cli.main(args + ["--out", str(tmp_path / "out")]) == 2
+    captured = capsys.readouterr()
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"dcob-replay: error: {flag}"), captured.err
+    assert captured.out == ""
     assert not (tmp_path / "out").exists()  # nothing ran
 
 
@@ -389,15 +390,20 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     assert meta["task"] == "crawl" and meta["episode_return"] == pytest.approx(t.episode_return)
     with pytest.raises(ValueError, match="not a trajectory file"):
         rp.load_trajectory(saved_file)
-    try:
-        # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
-        replay_cli.main(["--trajectory", str(traj), "--out", str(out), "--fps", "50",
-                         "--width", "64", "--height", "48", "--snapshots", "4"])
-    except SystemExit as err:
-        if "rendering:" in str(err):
-            pytest.skip(str(err))
-        raise
-    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    render = ["--trajectory", str(traj), "--out", str(out), "--fps", "50", "--width", "64",
+              "--height", "48", "--snapshots", "4"]
+    # the folder holds a replay's output: not written into unasked, one line naming it
+    assert replay_cli.main(render) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"dcob-replay: error: --out: {out} holds replay outputs "
+                          f"(DCOB_seed3_trajectory.npz)") and "--overwrite" in err
+    # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
+    code = replay_cli.main(render + ["--overwrite"])
+    captured = capsys.readouterr()
+    if code == 2 and "rendering:" in captured.err:
+        pytest.skip(captured.err)
+    assert code == 0, captured.err
+    rec = json.loads(captured.out)  # stdout is the one JSON line, nothing else
     assert rec["frames"] == 14 and len(rec["snapshot_times"]) == 4
     assert os.path.getsize(out / "DCOB_seed3.gif") > 0
     assert os.path.getsize(out / "DCOB_seed3_strip.png") > 0

@@ -50,25 +50,13 @@ DATA_FLAGS = ("preset", "seed", "episodes", "seconds", "keep_every", "val_fracti
               "batch")
 FIT_FLAGS = ("units", "max_iter", "chunk_size")
 EXTRA_HINT = "pip install 'dcob_jax[mjx]'"
+OUTPUTS = (".dat", ".npz", ".json", "_em.png", "_centres.png")  # of humanoid_bf_<preset>
 
 
-class UsageError(ValueError):
-    """A bad flag or output path, found before any work; the message names the flag."""
-
-
-class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
-    # One line per option at a fixed width; a help text that states its default keeps it.
-    def __init__(self, prog):
-        super().__init__(prog, max_help_position=30, width=110)
-
-    def _get_help_string(self, action):
-        if "(default" in (action.help or ""):
-            return action.help
-        return super()._get_help_string(action)
-
+from dcob_jax.cli_common import UsageError, _Formatter, _Parser, run_command  # noqa: E402
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, formatter_class=_Formatter,
+    p = _Parser(prog=PROG, formatter_class=_Formatter,
                                 description="The humanoid's ~200 basis functions from random "
                                 "motion on MJX: data, EM with unit deletion and division, BF file "
                                 "(ngnet_em.md §6).")
@@ -215,11 +203,14 @@ def save_data_path(path: str) -> str:
 def check_outputs(args) -> None:
     """--out (and --save-data) writable, no existing BF set overwritten without --force."""
     check_folder("--out", args.out)
-    stem = output_stem(args)
-    for ext in (".dat", ".npz", ".json"):
-        if os.path.exists(stem + ext) and not args.force:
-            raise UsageError(f"--out: {stem + ext} already exists; pass --force to overwrite "
-                             f"it, or choose another --out")
+    stem = os.path.basename(output_stem(args))
+    if not args.force:  # the one rule of output folders (dcob_jax.results.outdir)
+        from dcob_jax.results.outdir import OutDirRefused, refuse_existing
+
+        try:
+            refuse_existing(args.out, [stem + ext for ext in OUTPUTS], "a BF set")
+        except OutDirRefused as e:
+            raise UsageError(e.line("--out", "--force")) from None
     if args.save_data:
         target = save_data_path(args.save_data)
         if os.path.isdir(target):
@@ -433,23 +424,21 @@ def _cpu_numerics() -> None:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    _cpu_numerics()
-    from dcob_jax import cli_common
+    def body(args):
+        _cpu_numerics()
+        from dcob_jax import cli_common
 
-    try:
-        check_args(args)
-        # one fit per set: a second run of the same set would overwrite this one's checkpoint
-        with cli_common.out_dir_lock(os.path.dirname(output_stem(args)) or ".",
-                                     os.path.basename(output_stem(args)), PROG):
-            return run(args, argv)
-    except (UsageError, cli_common.UsageError) as e:
-        print(f"{PROG}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; the BF set was not (completely) written — "
-              f"{_where_it_stopped(args)}", file=sys.stderr)
-        return 130
+        with cli_common.quiet_warp():  # MJX's "Failed to import warp" lines: not on stdout
+            check_args(args)
+            # one fit per set: a second run of the same set would overwrite this one's checkpoint
+            with cli_common.out_dir_lock(os.path.dirname(output_stem(args)) or ".",
+                                         os.path.basename(output_stem(args)), PROG):
+                return run(args, argv)
+
+    def interrupted(args, e):
+        return f"interrupted; the BF set was not (completely) written — {_where_it_stopped(args)}"
+
+    return run_command(PROG, build_parser(), body, argv, interrupted)
 
 
 def _where_it_stopped(args) -> str:

@@ -14,6 +14,8 @@ the file :mod:`dcob_jax.results.learners`, the pictures :mod:`dcob_jax.humanoid.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import glob
 import json
 import os
 import re
@@ -21,59 +23,72 @@ import sys
 import time
 from typing import Sequence
 
-import jax
-import numpy as np
+from dcob_jax.cli_common import UsageError, _Formatter, _Parser, check_out_dir, quiet_warp, run_command
 
-from dcob_jax.humanoid.config import HUMANOID_TASKS
-from dcob_jax.humanoid.replay import _basis, load_trajectory, make_replay, run_replay
-from dcob_jax.learner import q_lambda
-from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
+PROG = "dcob-replay"
+# what a replay writes: <name>_trajectory.npz, <name>_strip.png, <name>.gif
+OUTPUTS = ("_trajectory.npz", "_strip.png", ".gif")
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="dcob-replay",
+    p = _Parser(
+        prog=PROG, formatter_class=_Formatter,
         description="Replay a saved learner's θ on the humanoid (greedy by default) and write "
                     "<out>/<name>_strip.png, <out>/<name>.gif and <out>/<name>_trajectory.npz; "
-                    "one JSON line on stdout says what was run.")
+                    "one JSON line on stdout says what was run (progress on stderr). A folder "
+                    "that holds replay outputs (a folder of committed figures, an earlier "
+                    "replay) is not written into without --overwrite.")
     src = p.add_argument_group("what to replay")
-    src.add_argument("--theta", help="a saved-learner file <stem>_theta.npz, or a run's "
-                                     "checkpoint <name>.ckpt.npz (its learners mid-run)")
+    src.add_argument("--theta", help="<stem>_theta.npz, or a run's <name>.ckpt.npz (mid-run)")
     src.add_argument("--learner", type=int, help="the learner's position in the file")
     src.add_argument("--action-set", help="select the learner by action set (with --seed)")
     src.add_argument("--seed", type=int, help="select the learner by seed (with --action-set)")
     src.add_argument("--hyper-index", type=int, help="where the run had several settings")
     src.add_argument("--best", metavar="ACTION_SET",
-                     help="replay every learner of this action set and keep the one with the "
-                          "highest return (no --learner/--action-set/--seed)")
-    src.add_argument("--bf", help="the run's basis file (.dat); default: the shipped set of the "
-                                  "run's preset; its SHA-256 must match the file's bf_sha256")
+                     help="replay every learner of this set, keep the highest return")
+    src.add_argument("--bf", help="the run's basis file (default: the preset's shipped set)")
     src.add_argument("--trajectory", help="render a saved <name>_trajectory.npz instead of "
                                           "replaying (no --theta)")
     run = p.add_argument_group("the replay")
     run.add_argument("--seconds", type=float, help="stop after this much simulated time "
                                                    "(default: at the episode's end)")
-    run.add_argument("--backend", default="native", help="native (default) | mjx")
-    run.add_argument("--policy", default="greedy", help="greedy (default) | boltzmann")
-    run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the run's "
-                                               "schedule at the learner's final episode count)")
+    run.add_argument("--backend", default="native", help="native | mjx")
+    run.add_argument("--policy", default="greedy", help="greedy | boltzmann")
+    run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the learner's final one)")
     run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
     out = p.add_argument_group("output")
     out.add_argument("--out", required=True, help="output directory (created)")
+    out.add_argument("--overwrite", action="store_true",
+                     help="write into a folder holding replay outputs")
     out.add_argument("--name", help="file stem (default: <ACTIONSET>_seed<S>)")
     out.add_argument("--fps", type=float, default=20.0, help="GIF frames per second of "
-                                                             "simulated time (default 20)")
-    out.add_argument("--width", type=int, default=320)
-    out.add_argument("--height", type=int, default=240)
+                                                             "simulated time")
+    out.add_argument("--width", type=int, default=320, help="picture width, pixels")
+    out.add_argument("--height", type=int, default=240, help="picture height, pixels")
     out.add_argument("--snapshots", type=int, default=8, help="pictures in the strip")
     out.add_argument("--rows", type=int, default=1, help="rows of the strip")
     out.add_argument("--no-render", action="store_true",
-                     help="write the trajectory only (render elsewhere with --trajectory)")
+                     help="the trajectory only (render it with --trajectory)")
     return p
 
 
 def _fail(msg: str):
-    raise SystemExit(f"error: {msg}")
+    raise UsageError(msg)
+
+
+def _check_out(a) -> None:
+    """--out writable, and (the output-folder rule, :mod:`dcob_jax.results.outdir`) holding no
+    replay outputs unless --overwrite: a folder of committed figures (docs/fig7) or an earlier
+    replay is not written into unasked."""
+    check_out_dir(a.out)
+    if a.overwrite:
+        return
+    there = sorted(os.path.basename(f) for ext in OUTPUTS
+                   for f in glob.glob(os.path.join(glob.escape(a.out), "*" + ext)))
+    if there:
+        from dcob_jax.results.outdir import OutDirRefused
+
+        raise UsageError(OutDirRefused(a.out, there, "replay outputs").line("--out", "--overwrite"))
 
 
 def _validate(a) -> None:
@@ -122,6 +137,13 @@ def _validate(a) -> None:
 
 def _prepare(a):
     """Load and cross-check the saved learner, the config and the basis file (no physics)."""
+    import numpy as np
+
+    from dcob_jax.humanoid.config import HUMANOID_TASKS
+    from dcob_jax.humanoid.replay import _basis
+    from dcob_jax.learner import q_lambda
+    from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
+
     try:
         saved = load_theta(a.theta)
     except ValueError as err:
@@ -187,6 +209,8 @@ def _jax_setup() -> None:
     """As the other command-line tools: the learner's CPU numerics (the AVX cap, so a replay
     rounds like the run; ``DCOB_JAX_CPU_FMA=1`` keeps FMA) and the compilation cache
     (``DCOB_JAX_CACHE``; off with ``0``), before the first JAX computation."""
+    import jax
+
     if not os.environ.get("DCOB_JAX_CPU_FMA"):
         from dcob_jax.numerics import cpu_batch_invariance
 
@@ -200,8 +224,27 @@ def _jax_setup() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``dcob-replay``: see ``--help``."""
-    a = _parser().parse_args(argv)
+    def interrupted(a, e):
+        return "interrupted; nothing more was written"
+
+    return run_command(PROG, _parser(), _body, argv, interrupted)
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _body(a) -> int:
     _validate(a)
+    with quiet_warp():  # MJX's "Failed to import warp" lines: stdout holds the JSON line only
+        return _replay(a)
+
+
+def _replay(a) -> int:
+    import numpy as np
+
+    from dcob_jax.humanoid.replay import load_trajectory, make_replay, run_replay
+
     _jax_setup()
     t0 = time.perf_counter()
     report = dict(command="replay")
@@ -215,14 +258,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
             "_trajectory")
         report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
+        _check_out(a)
     else:
         saved, cands, cfg, bf, sha, basis, tau = _prepare(a)
+        _check_out(a)
         task = cfg.task
         os.makedirs(a.out, exist_ok=True)
         r = make_replay(cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
                         backend=a.backend, greedy=a.policy == "greedy", tau=tau)
-        runs = [(w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
-                                seconds=a.seconds)) for w in cands]
+        runs = []
+        for k, w in enumerate(cands):
+            t_w = time.perf_counter()
+            runs.append((w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
+                                        seconds=a.seconds)))
+            if a.best is not None:
+                i_ = runs[-1][2]
+                _say(f"[replay] {k + 1}/{len(cands)} {saved.label(w)}: return "
+                     f"{i_['episode_return']:+.3f} ({i_['end']} at {i_['simulated_s']:.2f} s "
+                     f"simulated), {time.perf_counter() - t_w:.1f} s")
         # the highest return (the first of equals)
         w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
         if a.best is not None:
@@ -254,11 +307,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         t1 = time.perf_counter()
         m = render.render_model()
         try:
-            frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
-                                          camera=render.default_camera(task))
+            with _no_unraisable():  # mujoco's failed GL context's "Exception ignored" traceback
+                frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
+                                              camera=render.default_camera(task))
         except render.RenderUnavailable as err:
-            _fail(f"rendering: {err} (the trajectory is written; set MUJOCO_GL=egl or osmesa "
-                  f"and render it with --trajectory)")
+            gl = os.environ.get("MUJOCO_GL", "")
+            others = " or ".join(b for b in ("egl", "osmesa", "glfw") if b != gl.lower())
+            _fail(f"rendering: {err} (the trajectory is written; render it with --trajectory "
+                  f"where MUJOCO_GL={others} works)")
         strip = os.path.join(a.out, f"{name}_strip.png")
         gif = os.path.join(a.out, f"{name}.gif")
         title = (f"{meta['set_name']} {task}, seed {meta['learner_seed']}, "
@@ -278,6 +334,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     report["wall_s"] = round(time.perf_counter() - t0, 3)
     print(json.dumps(report, sort_keys=True))
     return 0
+
+
+@contextlib.contextmanager
+def _no_unraisable():
+    """Errors Python can only report as "Exception ignored in …" (a GL context's __del__ after
+    its creation failed) are dropped while rendering; the failure itself is one line."""
+    import gc
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda *_: None
+    try:
+        yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
 
 
 if __name__ == "__main__":

@@ -26,7 +26,7 @@ import numpy as np
 from dcob_jax.checks import check_positive_int
 from dcob_jax.learner.program import LearnerProgram, ProgramState
 from dcob_jax.results.io import RunResult, atomic_json, environment_info, save_result
-from dcob_jax.runner import outdir
+from dcob_jax.results import outdir
 from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint, save_checkpoint
 from dcob_jax.runner.experiment import WORLD_AXIS, Experiment, Worlds
 from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress, fixed_share_for
@@ -269,7 +269,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     min_batch = max(int(min_batch), batch_multiple)
     inputs = jax.tree.map(np.asarray, exp.device_inputs())
     fp = fingerprint(exp, slots_per_chunk)
-    # --- the output folder's rule (dcob_jax.runner.outdir): finished results are never replaced
+    # --- the output folder's rule (dcob_jax.results.outdir): finished results are never replaced
     if out_dir is not None and outdir.claim(
             out_dir, name, resume=resume, metadata=exp.metadata, slots_per_chunk=slots_per_chunk,
             need=("_theta.npz",) if save_theta else ()) == outdir.FINISHED:
