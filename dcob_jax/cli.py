@@ -21,6 +21,7 @@ import os
 import sys
 import tempfile
 import time
+import warnings
 import zipfile
 
 from dcob_jax.cli_common import (UsageError, _compact, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
@@ -43,6 +44,18 @@ def _flag_message(msg: str, overrides: dict) -> str:
         return _FLAGS[head] + ":" + rest
     if sep and head in overrides:
         return f"--set {head}:" + rest
+    return msg
+
+
+def _override_message(e, overrides: dict) -> str:
+    """A config error as one line naming the flag: ``--set NAME: got 'abc'; …`` where the
+    library's message names no setting (a value of the wrong type)."""
+    msg = _flag_message(e, overrides)
+    if not msg.startswith("--"):
+        texts = [k for k, v in overrides.items() if isinstance(v, str)]
+        if len(texts) == 1 or (texts and repr(overrides[texts[0]]) in msg):
+            k = next((k for k in texts if repr(overrides[k]) in msg), texts[0])
+            return f"--set {k}: got {overrides[k]!r}; expected a number or another literal ({msg})"
     return msg
 
 
@@ -184,7 +197,7 @@ def _nav_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/nav", metavar="DIR", help="output folder")
     p.add_argument("--name", type=_file_stem, default="nav", help="file name stem in the output folder")
     p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
-                   help="episodes each learner runs at once (1: the paper's algorithm)")
+                   help="episodes each learner runs at once, ≤ --episodes (1: the paper's)")
     p.add_argument("--slots-per-chunk", type=_int_at_least(1), default=2000, metavar="N",
                    help="decision slots per compiled chunk; results are saved after each")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
@@ -204,8 +217,17 @@ def nav_return_bounds(cfg) -> tuple[float, float]:
     return -nav.OUT_PENALTY - worst_cost, nav.GOAL_REWARD
 
 
+def _check_in_flight(e: int, episodes: int) -> None:
+    """E ≤ N: a learner cannot run more episodes at once than it runs in all (a larger E only
+    pads every tick with slots that never start)."""
+    if e > episodes:
+        raise UsageError(f"--episodes-in-flight: got {e}; expected at most the episodes per "
+                         f"learner, --episodes {episodes}")
+
+
 def _nav(args) -> int:
     overrides = _parse_overrides(args.set)
+    _check_in_flight(args.episodes_in_flight, args.episodes)
     _cpu_numerics()
     from dcob_jax.experiments import nav_experiment
     from dcob_jax.presets import nav_config
@@ -215,8 +237,8 @@ def _nav(args) -> int:
         kw = {} if args.action_sets is None else dict(action_sets=args.action_sets.split(","))
         exp = nav_experiment(cfg, seeds=args.seeds, episodes=args.episodes, bf=args.bf,
                              episodes_in_flight=args.episodes_in_flight, **kw)
-    except ValueError as e:
-        raise UsageError(_flag_message(e, overrides)) from None
+    except (ValueError, TypeError) as e:
+        raise UsageError(_override_message(e, overrides)) from None
     check_out_dir(args.out)
     _claim(exp, args, args.out, args.name)
     _enable_compilation_cache()
@@ -273,13 +295,13 @@ def _humanoid_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", default="mjx", choices=("mjx", "native"),
                    help="physics: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
     p.add_argument("--threads", type=_int_at_least(1), default=None, metavar="N",
-                   help="native backend: CPU threads for the physics (default: the CPUs it may use)")
+                   help="native: physics threads, at most the CPUs it may use (default: all of them)")
     p.add_argument("--cpus", type=_cpu_list, default=None, metavar="LIST",
                    help="run on these CPUs only (Linux), e.g. 0 or 2-3 (with --parts: spread over them)")
     p.add_argument("--parts", type=_int_at_least(1), default=1, metavar="N",
                    help="native: N processes (seeds split), one per core, merged into --out")
     p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
-                   help="episodes each learner runs at once (1: the paper's algorithm)")
+                   help="episodes each learner runs at once, ≤ --episodes (1: the paper's)")
     p.add_argument("--long-run", action="store_true",
                    help="the long-run physics: contact pairs, 0.5 ms, Newton 4/4")
     p.add_argument("--decisions", default="auto", choices=("auto", "batched", "gathered"), metavar="FORM",
@@ -334,18 +356,22 @@ def _humanoid(args) -> int:
     names = HUMANOID_ACTION_SETS if args.action_sets is None else args.action_sets.split(",")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise UsageError(f"--max-minutes: got {args.max_minutes}; expected a positive number")
-    threads = args.threads or len(usable_cpus())
-    if args.cpus and args.parts == 1 and threads > len(args.cpus):
-        n = len(args.cpus)
-        raise UsageError(f"--threads: got {threads} with --cpus {_compact(args.cpus)} "
-                         f"({n} CPU{'s' if n > 1 else ''}); expected at most {n}")
+    usable = usable_cpus()  # after --cpus
+    threads = args.threads or len(usable)
+    n = len(usable)
+    if threads > n:  # more threads than cores only contend for them
+        where = f"with --cpus {_compact(args.cpus)}" if args.cpus else "on this machine"
+        raise UsageError(f"--threads: got {threads}; this process may use {n} CPU"
+                         f"{'s' if n > 1 else ''} ({_compact(usable)}) {where}; expected at most {n}")
+    episodes = args.episodes or (2000 if args.task == "crawl" else 5000)  # humanoid_experiment's
+    _check_in_flight(args.episodes_in_flight, episodes)
     try:
         cfg = humanoid_config(args.task, args.preset, **{**(LONG_RUN if args.long_run else {}),
                                                           **overrides})
         humanoid_action_sets(names, cfg)
         load_basis(default_humanoid_bf(cfg.preset) if args.bf is None else args.bf, dim=21)
-    except ValueError as e:
-        raise UsageError(_flag_message(e, overrides)) from None
+    except (ValueError, TypeError) as e:
+        raise UsageError(_override_message(e, overrides)) from None
     out = args.out or os.path.join("runs", args.task)
     check_out_dir(out)
     with out_dir_lock(out, args.task, "dcob-humanoid"):
@@ -396,9 +422,13 @@ def _report(args, out: str, res, wall: float) -> int:
     from dcob_jax.results import summarise
 
     if not res.info.get("complete", True):
-        print(f"stopped after --max-minutes or --max-chunks with {int(res.completed.sum())} episodes complete; "
-              f"run the same command again to continue", file=sys.stderr)
+        why = ([f"--max-minutes {args.max_minutes:g}"] if args.max_minutes is not None else []) + \
+              ([f"--max-chunks {args.max_chunks}"] if args.max_chunks is not None else [])
+        print(f"stopped {'after ' + ' / '.join(why) if why else 'before the end'} with "
+              f"{int(res.completed.sum())} of {res.returns.size} episodes complete; run the same "
+              f"command again to continue", file=sys.stderr)
     _finished_note("dcob-humanoid", res, out, args.task)
+    warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)  # windows not run yet
     rows = summarise(res)
     png = os.path.join(out, args.task + ".png")
     if _drawn(res, out, args.task, ".png"):

@@ -244,6 +244,26 @@ def out_dir_lock(out: str, name: str, prog: str, flag: str = "--out"):
         f.close()
 
 
+def lock_holder(out: str, name: str) -> str | None:
+    """The pid written in ``<out>/.<name>.lock`` while a live process holds it (see
+    :func:`out_dir_lock`), else None. Takes the lock for an instant if it is free."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    path = os.path.join(out, f".{name}.lock")
+    if not os.path.exists(path):
+        return None
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            return f.read().strip() or "?"
+        fcntl.flock(f, fcntl.LOCK_UN)
+    return None
+
+
 @contextlib.contextmanager
 def quiet_warp():
     """Swallow the "Failed to import warp" / "Failed to import mujoco_warp" lines that

@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from dcob_jax.cli_common import UsageError, _compact
+from dcob_jax.cli_common import UsageError, _compact, lock_holder
 from dcob_jax.runner.progress import NATIVE_FIXED_SHARE, learner_ticks_left, tail_eta_s
 
 # flags a part gets from the parent rather than from the user's command line
@@ -99,8 +99,18 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
     cpus = args.cpus or usable
     threads = args.threads or max(1, len(cpus) // n)
     groups = cpu_groups(cpus, n, threads)
+    if groups is None and args.cpus:  # --cpus is honoured or refused, never dropped
+        raise UsageError(f"--cpus: got {_compact(args.cpus)} ({len(args.cpus)} CPU{'s' if len(args.cpus) > 1 else ''}) for --parts "
+                         f"{n} of {threads} thread(s) each, which need {n * threads} CPUs; give "
+                         f"more CPUs, fewer --parts or fewer --threads")
     parts = [dict(seeds=s, dir=part_dir(out, s), cpus=None if groups is None else groups[i],
                   threads=threads) for i, s in enumerate(split_seeds(args.seeds, n))]
+    live = [(os.path.basename(p["dir"]), lock_holder(p["dir"], args.task)) for p in parts]
+    live = [f"{d} (pid {pid})" for d, pid in live if pid is not None]
+    if live:
+        raise UsageError(f"--parts: parts of an earlier command are still running in "
+                         f"{os.path.join(out, 'parts')}: {', '.join(live)}; wait for them to end "
+                         f"or stop them (kill PID), then run this command again")
     parts[0]["finished"] = _check_out(out, args.task, parts, args.no_resume)
     planned = {os.path.basename(p["dir"]) for p in parts}
     parts_root = os.path.join(out, "parts")
@@ -265,10 +275,29 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _default_sigint():  # in the part, before it starts Python
-    # A command started in the background of a shell script inherits SIGINT *ignored*, and a
-    # Python started so never turns SIGINT into KeyboardInterrupt: the parts would not stop.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _part_setup(parent: int):
+    """In the part, between fork and exec: SIGINT's default back, and (Linux) SIGKILL when the
+    parent dies, so that no part outlives the command that started it (a SIGKILL of the parent,
+    an out-of-memory kill, a job's time limit). The kernel sends it when the parent *thread* that
+    started the part ends: :func:`run_parts` starts the parts from the thread that then waits for
+    them, so that thread lives as long as the parts are wanted. A part's saved chunks survive a
+    SIGKILL (checkpoints are written atomically); the same command resumes them."""
+    def setup():
+        # A command started in the background of a shell script inherits SIGINT *ignored*, and a
+        # Python started so never turns SIGINT into KeyboardInterrupt: the parts would not stop.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        if sys.platform.startswith("linux"):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+            if os.getppid() != parent:  # the parent died before the line above: go too
+                os._exit(1)
+
+    return setup
 
 
 def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=print) -> list[int]:
@@ -290,7 +319,7 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
         log.flush()
         procs.append((subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                        stdin=subprocess.DEVNULL, start_new_session=True,
-                                       preexec_fn=_default_sigint), log))
+                                       preexec_fn=_part_setup(os.getpid())), log))
         say(f"[{args.task}] part {os.path.basename(p['dir'])}: seeds {_compact(p['seeds'])}, "
             f"{p['threads']} thread(s)" + (f" on CPUs {_compact(p['cpus'])}" if p["cpus"] else
                                            " (unpinned: fewer CPUs than the parts need)")
@@ -301,12 +330,8 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
             line = watch.poll()
             if line and not args.quiet:
                 say(line)
-            for (pr, _), p in zip(procs, parts):
-                if pr.returncode not in (None, 0, 130):
-                    _stop(procs)
-                    log_path = os.path.join(p["dir"], "log.txt")
-                    raise UsageError(f"part {os.path.basename(p['dir'])} failed (exit status "
-                                     f"{pr.returncode}: {_last_line(log_path)!r}); its log: {log_path}")
+            _check_failed(procs, parts)
+        _check_failed(procs, parts)  # parts that all ended within the last poll
     except KeyboardInterrupt:
         _stop(procs)
         raise
@@ -319,6 +344,20 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
     if line and not args.quiet:
         say(line)
     return [pr.returncode for pr, _ in procs]
+
+
+def _check_failed(procs, parts) -> None:
+    """A UsageError naming every part that ended with an error (others are stopped first):
+    nothing is merged from a figure one of whose parts failed."""
+    failed = [(p, pr.returncode) for (pr, _), p in zip(procs, parts)
+              if pr.poll() not in (None, 0, 130)]
+    if not failed:
+        return
+    _stop(procs)
+    what = "; ".join(f"part {os.path.basename(p['dir'])} (exit status {code}: "
+                     f"{_last_line(os.path.join(p['dir'], 'log.txt'))!r})" for p, code in failed)
+    raise UsageError(f"--parts: {len(failed)} of {len(parts)} parts failed, nothing was merged: "
+                     f"{what}; logs: {os.path.join(os.path.dirname(parts[0]['dir']), 's*', 'log.txt')}")
 
 
 def _stop(procs, timeout_s: float = 120.0) -> None:

@@ -80,6 +80,9 @@ NAV_BAD = [
     (["--action-sets", "DCOB,Q3"], "--action-sets: unknown action set 'Q3'"),
     (["--set", "gamma=1.0"], "--set gamma: got 1.0"),
     (["--set", "gamma"], "--set: got 'gamma'"),
+    (["--set", "gamma=abc"], "--set gamma: got 'abc'"),
+    (["--episodes", "10", "--episodes-in-flight", "11"],
+     "--episodes-in-flight: got 11; expected at most the episodes per learner, --episodes 10"),
     (["--set", "no_such_flag=1"], "--set no_such_flag:"),
     (["--bf", "grid:x"], "--bf: got 'grid:x'"),
     (["--bf", "{tmp}"], "--bf: '{tmp}' is a folder"),
@@ -182,13 +185,20 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--cpus", "0,0"], "--cpus: got '0,0': a CPU appears twice"),
     (["--cpus", "4096"], "--cpus: got 4096; CPU 4096 is not one this process may run on"),
     # a CPU this process may run on (CPU 0 need not be: e.g. under taskset -c 1)
-    (["--cpus", str(_CPU), "--threads", "2"], f"--threads: got 2 with --cpus {_CPU} (1 CPU); expected at most 1"),
+    (["--cpus", str(_CPU), "--threads", "2"],
+     f"--threads: got 2; this process may use 1 CPU ({_CPU}) with --cpus {_CPU}; expected at most 1"),
+    (["--backend", "native", "--threads", "4096"], "--threads: got 4096; this process may use "),
+    (["--episodes", "3", "--episodes-in-flight", "4"],
+     "--episodes-in-flight: got 4; expected at most the episodes per learner, --episodes 3"),
+    (["--episodes-in-flight", "2001"], "--episodes-in-flight: got 2001; expected at most the episodes "
+                                       "per learner, --episodes 2000"),
 ]
 
 
 @pytest.mark.parametrize("argv, expected", HUMANOID_BAD_ARGS, ids=[" ".join(a) for a, _ in HUMANOID_BAD_ARGS])
 def test_humanoid_bad_flags_are_one_line(argv, expected, capsys, monkeypatch):
-    if argv[0] in ("--task", "--max-minutes") or "--threads" in argv[1:]:  # checked after the import
+    if argv[0] in ("--task", "--max-minutes") or {"--threads", "--episodes-in-flight"} & set(argv[1:]) \
+            or argv[-1] == "2001":  # checked after the import
         pytest.importorskip("mujoco")
     import dcob_jax.experiments
     import dcob_jax.runner

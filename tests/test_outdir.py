@@ -133,3 +133,23 @@ def test_humanoid_into_a_copy_of_fig6_changes_no_file(parts, tmp_path, capsys):
     line = _refused(capsys.readouterr().err, "dcob-humanoid", out)
     assert "crawl.npz" in line and "crawl_theta.npz" in line
     assert _digests(out) == before
+
+
+def test_a_checkpoint_of_other_settings_names_them_before_the_build(tmp_path, capsys, monkeypatch):
+    import dcob_jax.runner
+
+    out = tmp_path / "nav"
+    from dcob_jax import runner
+    from dcob_jax.experiments import nav_experiment
+    from dcob_jax.presets import nav_config
+
+    exp = nav_experiment(nav_config("paper"), seeds=1, episodes=30, action_sets=["R4"])
+    runner.run(exp, out_dir=str(out), name="nav", slots_per_chunk=2000, max_chunks=1, progress=False)
+    monkeypatch.setattr(dcob_jax.runner, "run", lambda *a, **k: pytest.fail("reached the run"))
+    assert nav_main(["--seeds", "1", "--episodes", "40", "--action-sets", "R4", "--out", str(out),
+                     "--quiet"]) == 2
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"dcob-nav: error: resume: {out}/nav.ckpt.npz "
+                                                   f"belongs to another run (settings differ: "
+                                                   f"episodes 30 there, 40 now"), lines
+    assert lines[0].endswith("give another --out, or --no-resume to start over")

@@ -47,6 +47,8 @@ PARTS_BAD = [
     (["--parts", "2", "--backend", "native", "--devices", "all"], "--parts: cannot be combined with --devices"),
     (["--parts", "2", "--backend", "native", "--stray"], "--parts: {out}/parts holds the checkpoints of parts s0-2"),
     (["--parts", "2", "--backend", "native", "--single"], "--parts: {out} holds a one-process run's checkpoint"),
+    (["--parts", "2", "--backend", "native", "--cpus", str(min(os.sched_getaffinity(0))), "--threads", "1"],
+     "--cpus: got {cpu} (1 CPU) for --parts 2 of 1 thread(s) each, which need 2 CPUs"),
 ]
 
 
@@ -68,7 +70,7 @@ def test_bad_parts_are_one_line_before_anything_starts(argv, expected, tmp_path,
     assert humanoid_main(argv + ["--out", str(out)]) == 2
     lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("dcob-humanoid: error: "), lines
-    assert expected.format(out=out) in lines[0]
+    assert expected.format(out=out, cpu=min(os.sched_getaffinity(0))) in lines[0]
 
 
 ARGS = ["--task", "crawl", "--seeds", "2", "--episodes", "2", "--action-sets", "DCOB,GRID3",
@@ -143,3 +145,75 @@ def test_a_backgrounded_parts_run_stops_on_sigterm_and_keeps_what_was_saved(tmp_
         assert "interrupted" in (out / "parts" / s / "log.txt").read_text(), s
     merged = load_result(str(out / "crawl.npz"))  # what the parts saved, merged
     assert not merged.info["complete"] and 0 < merged.completed.sum() < 4 * 400
+
+
+@pytest.mark.mjx
+def test_failed_parts_are_one_line_and_nothing_is_merged(tmp_path, capsys, monkeypatch):
+    """Parts that all fail (e.g. on an earlier command's lock) within one poll: the command used
+    to merge nothing new, print 'stopped after --max-minutes or --max-chunks' and exit 0."""
+    pytest.importorskip("mujoco")
+    monkeypatch.setattr(fp, "CHILD", "import sys; print('part: boom'); sys.exit(3)")
+    monkeypatch.setattr(fp, "POLL_S", 0.5)
+    out = tmp_path / "fig"
+    assert humanoid_main(ARGS + ["--parts", "2", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if ln.startswith("dcob-humanoid: error:")]
+    assert len(lines) == 1 and "--parts: 2 of 2 parts failed, nothing was merged" in lines[0], err
+    assert "part s0 (exit status 3: 'part: boom')" in lines[0] and "part s1" in lines[0]
+    assert "stopped after" not in err and not (out / "crawl.npz").exists()
+
+
+@pytest.mark.mjx
+def test_live_parts_of_an_earlier_command_are_named(tmp_path, capsys, monkeypatch):
+    pytest.importorskip("mujoco")
+    from dcob_jax.cli_common import out_dir_lock
+
+    out = tmp_path / "fig"
+    (out / "parts" / "s1").mkdir(parents=True)
+    monkeypatch.setattr(fp.subprocess, "Popen", lambda *a, **k: pytest.fail("started a part"))
+    with out_dir_lock(str(out / "parts" / "s1"), "crawl", "dcob-humanoid"):
+        assert humanoid_main(ARGS + ["--parts", "2", "--out", str(out)]) == 2
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "parts of an earlier command are still running" in lines[0], lines
+    assert f"s1 (pid {os.getpid()})" in lines[0]
+
+
+@pytest.mark.mjx
+def test_parts_die_with_their_parent(tmp_path):
+    """SIGKILL of the parent (as an out-of-memory kill or a job's time limit): the parts get
+    SIGKILL from the kernel (PR_SET_PDEATHSIG) instead of running the figure on as orphans."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from dcob_jax.cli_common import lock_holder
+
+    pytest.importorskip("mujoco")
+    out = tmp_path / "fig"
+    argv = ARGS[:] + ["--parts", "2", "--out", str(out), "--quiet"]
+    argv[argv.index("--episodes") + 1] = "400"
+    code = "from dcob_jax.cli import humanoid_main; import sys; sys.exit(humanoid_main(sys.argv[1:]))"
+    p = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    dirs = [str(out / "parts" / s) for s in ("s0", "s1")]
+    deadline = time.time() + 300
+    while not all(lock_holder(d, "crawl") for d in dirs):  # each part holds its folder's lock
+        assert p.poll() is None and time.time() < deadline
+        time.sleep(0.5)
+    pids = [int(lock_holder(d, "crawl")) for d in dirs]
+    p.kill()
+    p.wait()
+    t0 = time.time()
+    while any(_alive(pid) for pid in pids) and time.time() < t0 + 10:
+        time.sleep(0.2)
+    assert not any(_alive(pid) for pid in pids), "a part outlived its parent"
+    assert time.time() - t0 < 10
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[-1][0] != "Z"
+    except FileNotFoundError:
+        return False

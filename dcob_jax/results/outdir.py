@@ -49,6 +49,20 @@ class OutDirRefused(ValueError):
                 f"replace; give another {out_flag}, or {replace_flag} to replace them")
 
 
+class OtherSettings(OutDirRefused):
+    """The folder's checkpoint is a run of other settings (listed: name, there, now)."""
+
+    def __init__(self, out_dir: str, name: str, diffs):
+        self.ckpt, self.diffs = os.path.join(out_dir, name + ".ckpt.npz"), list(diffs)
+        super().__init__(out_dir, [name + ".ckpt.npz"], "")
+
+    def line(self, out_flag: str = "out_dir", replace_flag: str = "resume=False") -> str:
+        how = ("remove it, or start over: --no-resume (command line), resume=False (runner.run)"
+               if out_flag == "out_dir" else f"give another {out_flag}, or {replace_flag} to start over")
+        return (f"resume: {self.ckpt} belongs to another run (settings differ: "
+                f"{describe(self.diffs)}); {how}")
+
+
 def present(out_dir: str, name: str, suffixes=DATA_SUFFIXES + DRAWN_SUFFIXES) -> list[str]:
     """The files of run ``name`` in ``out_dir`` (file names), in ``suffixes`` order."""
     return [name + s for s in suffixes if os.path.isfile(os.path.join(out_dir, name + s))]
@@ -139,9 +153,9 @@ def claim(out_dir: str, name: str, *, resume: bool, metadata: dict,
         diffs = differences(settings(meta["metadata"]), settings(metadata))
         if slots_per_chunk is not None and meta.get("slots_per_chunk") not in (None, slots_per_chunk):
             diffs.append(("slots_per_chunk", meta.get("slots_per_chunk"), slots_per_chunk))
+        if diffs and has_ckpt:
+            raise OtherSettings(out_dir, name, diffs)
         if diffs:
-            if has_ckpt:
-                return CONTINUE  # the checkpoint refuses it, naming what differs
             raise OutDirRefused(out_dir, files, f"the results of a finished run of other settings "
                                 f"({describe(diffs)})")
         lacking = [s for s in need if name + s not in files]
@@ -152,6 +166,14 @@ def claim(out_dir: str, name: str, *, resume: bool, metadata: dict,
         raise OutDirRefused(out_dir, files, f"the results of a finished run without its "
                             f"{', '.join(name + s for s in lacking)} or a checkpoint to redraw it from")
     if has_ckpt:
+        # its settings are those of the run's metadata, written with every checkpoint: a
+        # checkpoint of other settings is refused here, naming them, before anything is built
+        if meta is not None and isinstance(meta.get("metadata"), dict):
+            diffs = differences(settings(meta["metadata"]), settings(metadata))
+            if slots_per_chunk is not None and meta.get("slots_per_chunk") not in (None, slots_per_chunk):
+                diffs.append(("slots_per_chunk", meta.get("slots_per_chunk"), slots_per_chunk))
+            if diffs:
+                raise OtherSettings(out_dir, name, diffs)
         return CONTINUE
     if meta is None:
         why = (f"files of a run of {name} without its metadata {name}.json" if name + ".json" not in files

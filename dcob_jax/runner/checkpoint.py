@@ -75,6 +75,20 @@ def save_checkpoint(path: str, full, *, fp: str, chunks: int, run_s: float, posi
     atomic_savez(path, arrays)
 
 
+def _its_settings(path: str) -> str:
+    """What is known of the settings of the run that wrote the checkpoint at ``path``: its
+    ``<name>.json`` (written with every checkpoint; :func:`dcob_jax.results.outdir.claim` names
+    the settings that differ from it before anything is built), else that it is older."""
+    meta_path = path[:-len(".ckpt.npz")] + ".json" if path.endswith(".ckpt.npz") else None
+    try:
+        with open(meta_path) as f:
+            meta = json.load(f)["metadata"]
+        keys = ("task", "episodes", "seeds", "action_sets", "episodes_in_flight", "decisions")
+        return "its settings: " + ", ".join(f"{k} {meta[k]}" for k in keys if k in meta)
+    except (OSError, TypeError, ValueError, KeyError):
+        return "written by an older version, or its metadata is gone: its settings are unknown"
+
+
 class OtherRunsCheckpoint(ValueError):
     """The checkpoint was written by a run of other settings (its fingerprint differs)."""
 
@@ -92,8 +106,8 @@ def load_checkpoint(path: str, template, fp: str) -> dict:
         try:
             got = str(z["__fingerprint__"])
             if got != fp:
-                raise OtherRunsCheckpoint(f"resume: {path} belongs to another run (settings "
-                                          f"differ); {RESTART_HINT}")
+                raise OtherRunsCheckpoint(f"resume: {path} belongs to another run ({_its_settings(path)}); "
+                                          f"{RESTART_HINT}")
             arrays = {k: z[k] for k in z.files}
         except (zipfile.BadZipFile, EOFError, OSError, KeyError) as ex:
             raise ValueError(f"resume: {path} is not a readable checkpoint (truncated or corrupt: "
