@@ -153,7 +153,7 @@ def test_failed_parts_are_one_line_and_nothing_is_merged(tmp_path, capsys, monke
     to merge nothing new, print 'stopped after --max-minutes or --max-chunks' and exit 0."""
     pytest.importorskip("mujoco")
     monkeypatch.setattr(fp, "CHILD", "import sys; print('part: boom'); sys.exit(3)")
-    monkeypatch.setattr(fp, "POLL_S", 0.5)
+    monkeypatch.setattr(fp, "POLL_S", 3.0)  # both end before the first look
     out = tmp_path / "fig"
     assert humanoid_main(ARGS + ["--parts", "2", "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err
@@ -187,8 +187,6 @@ def test_parts_die_with_their_parent(tmp_path):
     import sys
     import time
 
-    from dcob_jax.cli_common import lock_holder
-
     pytest.importorskip("mujoco")
     out = tmp_path / "fig"
     argv = ARGS[:] + ["--parts", "2", "--out", str(out), "--quiet"]
@@ -196,19 +194,23 @@ def test_parts_die_with_their_parent(tmp_path):
     code = "from dcob_jax.cli import humanoid_main; import sys; sys.exit(humanoid_main(sys.argv[1:]))"
     p = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
-    dirs = [str(out / "parts" / s) for s in ("s0", "s1")]
+    locks = [out / "parts" / s / ".crawl.lock" for s in ("s0", "s1")]  # a part's pid, once running
     deadline = time.time() + 300
-    while not all(lock_holder(d, "crawl") for d in dirs):  # each part holds its folder's lock
+    while not all(f.exists() and f.read_text().strip() for f in locks):
         assert p.poll() is None and time.time() < deadline
         time.sleep(0.5)
-    pids = [int(lock_holder(d, "crawl")) for d in dirs]
+    pids = [int(f.read_text()) for f in locks]
     p.kill()
     p.wait()
     t0 = time.time()
-    while any(_alive(pid) for pid in pids) and time.time() < t0 + 10:
-        time.sleep(0.2)
-    assert not any(_alive(pid) for pid in pids), "a part outlived its parent"
-    assert time.time() - t0 < 10
+    try:
+        while any(_alive(pid) for pid in pids) and time.time() < t0 + 10:
+            time.sleep(0.2)
+        assert not any(_alive(pid) for pid in pids), "a part outlived its parent"
+    finally:
+        for pid in pids:  # orphans (the old code's) must not run the figure on
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
 
 
 def _alive(pid: int) -> bool:
