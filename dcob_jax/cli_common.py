@@ -48,13 +48,23 @@ def run_command(prog: str, parser: argparse.ArgumentParser, body, argv, on_inter
 
 
 def one_line(msg) -> str:
-    """A message as one line, without library advice meant for programmers (numpy's
-    ``allow_pickle``)."""
+    """A message as one line, without library advice meant for programmers: numpy's
+    ``allow_pickle`` hint (a file holding pickled objects, or not a NumPy file at all) becomes
+    what it means to a user."""
     text = " ".join(str(msg).split())
-    if "allow_pickle" in text:
-        text = text.split("Cannot load file containing pickled data")[0].rstrip(" ;:(") or \
-            "not a file this program wrote (it holds pickled objects)"
-    return text
+    i = text.find("allow_pickle")
+    if i < 0:
+        return text
+    start = text.rfind("(", 0, max(text.rfind("Error:", 0, i), 0) or i)
+    if start < 0:
+        return text[:text.rfind(" ", 0, i)].rstrip(" :;,") + " (not a file this program wrote)"
+    depth, end = 0, len(text)
+    for k in range(start, len(text)):
+        depth += {"(": 1, ")": -1}.get(text[k], 0)
+        if depth == 0:
+            end = k + 1
+            break
+    return text[:start] + "(it holds pickled objects: not a file this program wrote)" + text[end:]
 
 
 class _Parser(argparse.ArgumentParser):
@@ -192,9 +202,10 @@ def _devices(text: str) -> str:
 
 
 
-def check_out_dir(path: str, flag: str = "--out") -> None:
+def check_out_dir(path: str, flag: str = "--out", create: bool = True) -> None:
     """``path`` is a folder this process can write in (made if missing), or a UsageError that
-    says why not: a file, under a file, or not writable."""
+    says why not: a file, under a file, or not writable. ``create=False``: nothing is made; the
+    nearest existing folder is probed instead (a check before other checks that may fail)."""
     full = os.path.abspath(path)
     probe = full
     while not os.path.exists(probe):  # the nearest existing ancestor
@@ -207,8 +218,9 @@ def check_out_dir(path: str, flag: str = "--out") -> None:
             raise UsageError(f"{flag}: {path!r} is a file; expected a folder")
         raise UsageError(f"{flag}: {path!r} cannot be a folder: {probe!r} is a file")
     try:
-        os.makedirs(full, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=full, prefix=".write-test-"):
+        if create:
+            os.makedirs(full, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=full if create else probe, prefix=".write-test-"):
             pass
     except OSError as e:
         raise UsageError(f"{flag}: cannot write in {path!r} ({e.strerror or e})") from None

@@ -419,3 +419,27 @@ def test_cli_best_of_a_set(saved_file, tmp_path, capsys):
     best = max(cands, key=lambda c: c["episode_return"])
     assert rec["learner_seed"] == best["seed"] and rec["episode_return"] == best["episode_return"]
     assert (tmp_path / f"DCOB_seed{best['seed']}_best_trajectory.npz").exists()
+
+
+def test_cli_render_without_the_asked_gl_is_one_line(saved_file, tmp_path, capsys):
+    """MUJOCO_GL=osmesa where OSMesa is missing: one line, without mujoco's "Exception ignored"
+    traceback before it and without suggesting osmesa again."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "t"
+    assert replay_cli.main(["--theta", str(saved_file), "--learner", "0", "--out", str(out),
+                            "--seconds", "0.05", "--no-render"]) == 0
+    traj = next(out.glob("*_trajectory.npz"))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, MUJOCO_GL="osmesa", PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-c", "import sys; from dcob_jax.humanoid.replay_cli import main; "
+                        "sys.exit(main(sys.argv[1:]))", "--trajectory", str(traj), "--out",
+                        str(tmp_path / "r"), "--width", "32", "--height", "24"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    if p.returncode == 0:
+        pytest.skip("OSMesa works here")
+    assert p.returncode == 2, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("dcob-replay: error: rendering: "), p.stderr
+    assert "MUJOCO_GL=egl or glfw" in lines[0] and "osmesa works" not in lines[0]

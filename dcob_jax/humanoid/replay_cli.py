@@ -131,8 +131,7 @@ def _validate(a) -> None:
             _fail(f"--{flag}: {v}; expected {lo}…{hi}")
     if a.name is not None and not re.match(r"^[A-Za-z0-9_.\-]+$", a.name):
         _fail(f"--name: {a.name!r}; use letters, digits, '_', '-', '.'")
-    if os.path.exists(a.out) and not os.path.isdir(a.out):
-        _fail(f"--out: {a.out!r} exists and is not a directory")
+    check_out_dir(a.out, create=False)  # a file, under a file, not writable: one line, nothing made
 
 
 def _prepare(a):
@@ -311,6 +310,9 @@ def _replay(a) -> int:
                 frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
                                               camera=render.default_camera(task))
         except render.RenderUnavailable as err:
+            # the failed context is freed only once this error has been reported: its
+            # "Exception ignored" traceback stays unsaid for the rest of this (ending) command
+            sys.unraisablehook = lambda *_: None
             gl = os.environ.get("MUJOCO_GL", "")
             others = " or ".join(b for b in ("egl", "osmesa", "glfw") if b != gl.lower())
             _fail(f"rendering: {err} (the trajectory is written; render it with --trajectory "
