@@ -409,16 +409,33 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     assert os.path.getsize(out / "DCOB_seed3_strip.png") > 0
 
 
-def test_cli_best_of_a_set(saved_file, tmp_path, capsys):
-    """--best replays every learner of the set (one compile) and keeps the highest return."""
-    replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
-                     "--seconds", "0.2", "--no-render"])
-    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+@pytest.mark.parametrize("jobs", ["1", "2"], ids=["one process", "two processes"])
+def test_cli_best_of_a_set(saved_file, tmp_path, capsys, jobs):
+    """--best replays every learner of the set (one compile per process) and keeps the highest
+    return, with one progress line per learner; on two processes the same numbers."""
+    assert replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
+                            "--seconds", "0.2", "--no-render", "--jobs", jobs]) == 0
+    captured = capsys.readouterr()
+    rec = json.loads(captured.out)
+    progress = [ln for ln in captured.err.splitlines() if ln.startswith("[replay] ") and "/2 " in ln]
+    assert len(progress) == 2 and {ln.split()[2] for ln in progress} == {"DCOB_seed3:", "DCOB_seed4:"}
     cands = rec["candidates"]
     assert [c["seed"] for c in cands] == [3, 4]
     best = max(cands, key=lambda c: c["episode_return"])
     assert rec["learner_seed"] == best["seed"] and rec["episode_return"] == best["episode_return"]
     assert (tmp_path / f"DCOB_seed{best['seed']}_best_trajectory.npz").exists()
+
+
+def test_cli_best_on_processes_equals_one_process(saved_file, tmp_path, capsys):
+    out = {}
+    for jobs in ("1", "2"):
+        assert replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out",
+                                str(tmp_path / jobs), "--seconds", "0.2", "--no-render",
+                                "--jobs", jobs]) == 0
+        out[jobs] = json.loads(capsys.readouterr().out)
+    assert out["1"]["candidates"] == out["2"]["candidates"]
+    a, b = (np.load(next((tmp_path / j).glob("*_trajectory.npz"))) for j in ("1", "2"))
+    np.testing.assert_array_equal(a["qpos"], b["qpos"])
 
 
 def test_cli_render_without_the_asked_gl_is_one_line(saved_file, tmp_path, capsys):

@@ -56,6 +56,9 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--policy", default="greedy", help="greedy | boltzmann")
     run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the learner's final one)")
     run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
+    run.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="--best: processes replaying candidates at once (default: the CPUs "
+                          "this process may use, at most the candidates)")
     out = p.add_argument_group("output")
     out.add_argument("--out", required=True, help="output directory (created)")
     out.add_argument("--overwrite", action="store_true",
@@ -120,6 +123,8 @@ def _validate(a) -> None:
         _fail(f"--tau: {a.tau}; needs --policy boltzmann and a value > 0")
     if a.seconds is not None and not a.seconds > 0:
         _fail(f"--seconds: {a.seconds}; expected > 0")
+    if a.jobs is not None and a.jobs < 1:
+        _fail(f"--jobs: {a.jobs}; expected >= 1")
     if a.learner is not None and a.learner < 0:
         _fail(f"--learner: {a.learner}; expected >= 0")
     if not 0 < a.fps <= 200:
@@ -229,6 +234,70 @@ def main(argv: Sequence[str] | None = None) -> int:
     return run_command(PROG, _parser(), _body, argv, interrupted)
 
 
+def _replay_all(a, r, saved, cands, cfg, basis, tau) -> list:
+    """[(learner, trajectory, info)] of every candidate, in candidate order. With --best, one
+    line per learner as it finishes, and the candidates spread over ``--jobs`` processes (each
+    builds the replay once; a learner's replay is the same wherever it runs)."""
+    from dcob_jax.cli_common import usable_cpus
+    from dcob_jax.humanoid.replay import run_replay
+
+    jobs = min(len(cands), a.jobs or len(usable_cpus()))
+    t0 = time.perf_counter()
+    done = []
+
+    def said(k_done, w, i_):
+        done.append(w)
+        if a.best is not None:
+            _say(f"[replay] {len(done)}/{len(cands)} {saved.label(w)}: return "
+                 f"{i_['episode_return']:+.3f} ({i_['end']} at {i_['simulated_s']:.2f} s "
+                 f"simulated), {time.perf_counter() - t0:.1f} s in all")
+
+    if jobs <= 1:
+        runs = []
+        for k, w in enumerate(cands):
+            runs.append((w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
+                                        seconds=a.seconds)))
+            said(k, w, runs[-1][2])
+        return runs
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    if a.best is not None:
+        _say(f"[replay] {len(cands)} {saved.set_names[saved.set_index[cands[0]]]} learners on "
+             f"{jobs} processes")
+    spec = dict(cfg=cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
+                backend=a.backend, greedy=a.policy == "greedy", tau=tau)
+    got = {}
+    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
+                                initializer=_worker_start, initargs=(spec,)) as pool:
+        futs = {pool.submit(_worker_replay, w, saved.learner_theta(w), a.policy_seed, a.seconds): w
+                for w in cands}
+        for f in cf.as_completed(futs):
+            w = futs[f]
+            got[w] = f.result()
+            said(0, w, got[w][1])
+    return [(w, *got[w]) for w in cands]
+
+
+_WORKER: dict = {}
+
+
+def _worker_start(spec: dict) -> None:
+    """A --best worker process: the learner's numerics, then its one replay build (quietly)."""
+    _jax_setup()
+    with quiet_warp():
+        from dcob_jax.humanoid.replay import make_replay
+
+        _WORKER["replay"] = make_replay(**spec)
+
+
+def _worker_replay(w, theta, seed, seconds):
+    from dcob_jax.humanoid.replay import run_replay
+
+    with quiet_warp():
+        return run_replay(_WORKER["replay"], theta, seed=seed, seconds=seconds)
+
+
 def _say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
@@ -242,7 +311,7 @@ def _body(a) -> int:
 def _replay(a) -> int:
     import numpy as np
 
-    from dcob_jax.humanoid.replay import load_trajectory, make_replay, run_replay
+    from dcob_jax.humanoid.replay import load_trajectory, make_replay
 
     _jax_setup()
     t0 = time.perf_counter()
@@ -265,16 +334,7 @@ def _replay(a) -> int:
         os.makedirs(a.out, exist_ok=True)
         r = make_replay(cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
                         backend=a.backend, greedy=a.policy == "greedy", tau=tau)
-        runs = []
-        for k, w in enumerate(cands):
-            t_w = time.perf_counter()
-            runs.append((w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
-                                        seconds=a.seconds)))
-            if a.best is not None:
-                i_ = runs[-1][2]
-                _say(f"[replay] {k + 1}/{len(cands)} {saved.label(w)}: return "
-                     f"{i_['episode_return']:+.3f} ({i_['end']} at {i_['simulated_s']:.2f} s "
-                     f"simulated), {time.perf_counter() - t_w:.1f} s")
+        runs = _replay_all(a, r, saved, cands, cfg, basis, tau)
         # the highest return (the first of equals)
         w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
         if a.best is not None:
