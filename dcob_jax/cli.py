@@ -24,9 +24,9 @@ import time
 import warnings
 import zipfile
 
-from dcob_jax.cli_common import (UsageError, _compact, _cpu_list, _devices, _file_stem, _Formatter, _int_at_least,
-                                 _seed_list, _Parser, check_out_dir, import_mjx, out_dir_lock, pin_cpus,
-                                 quiet_warp, run_command, usable_cpus)
+from dcob_jax.cli_common import (Formatter, Parser, UsageError, check_out_dir, compact, cpu_list,
+                                 devices_flag, file_stem, import_mjx, int_at_least, out_dir_lock,
+                                 pin_cpus, quiet_warp, run_command, seed_list, usable_cpus)
 
 
 # library parameter names -> the flag a user typed
@@ -59,7 +59,7 @@ def _override_message(e, overrides: dict) -> str:
     return msg
 
 
-def _parse_overrides(items) -> dict:
+def parse_overrides(items) -> dict:
     out = {}
     for item in items or []:
         if "=" not in item:
@@ -70,6 +70,9 @@ def _parse_overrides(items) -> dict:
         except (ValueError, SyntaxError):
             out[k.strip()] = v
     return out
+
+
+_parse_overrides = parse_overrides  # its name before it was public (scripts/humanoid_short_runs.py)
 
 
 def _cpu_numerics() -> None:
@@ -182,11 +185,11 @@ def _finished_note(prog: str, res, out: str, name: str) -> None:
 
 
 def _nav_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="dcob-nav", formatter_class=_Formatter, description="The navigation "
+    p = Parser(prog="dcob-nav", formatter_class=Formatter, description="The navigation "
                 "comparison of Fig. 4 (DCOB vs radial action sets), batched over action sets and "
                 "seeds in one compiled program.")
-    p.add_argument("--seeds", type=_int_at_least(1), default=25, metavar="N", help="runs per action set")
-    p.add_argument("--episodes", type=_int_at_least(1), default=1000, metavar="N", help="episodes per run")
+    p.add_argument("--seeds", type=int_at_least(1), default=25, metavar="N", help="runs per action set")
+    p.add_argument("--episodes", type=int_at_least(1), default=1000, metavar="N", help="episodes per run")
     p.add_argument("--preset", default="paper", help="'paper' or 'skyai'")
     p.add_argument("--action-sets", default=None, metavar="A,B,…",
                    help="comma-separated, e.g. DCOB,R4,R16 (default: all of Fig. 4, DCOB,R3,…,R64)")
@@ -195,13 +198,13 @@ def _nav_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override one setting of the preset, e.g. gamma=0.95 (repeatable)")
     p.add_argument("--out", default="runs/nav", metavar="DIR", help="output folder")
-    p.add_argument("--name", type=_file_stem, default="nav", help="file name stem in the output folder")
-    p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
+    p.add_argument("--name", type=file_stem, default="nav", help="file name stem in the output folder")
+    p.add_argument("--episodes-in-flight", type=int_at_least(1), default=1, metavar="E",
                    help="episodes each learner runs at once, ≤ --episodes (1: the paper's)")
-    p.add_argument("--slots-per-chunk", type=_int_at_least(1), default=2000, metavar="N",
+    p.add_argument("--slots-per-chunk", type=int_at_least(1), default=2000, metavar="N",
                    help="decision slots per compiled chunk; results are saved after each")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
-    p.add_argument("--smooth", type=_int_at_least(1), default=10, metavar="N",
+    p.add_argument("--smooth", type=int_at_least(1), default=10, metavar="N",
                    help="moving average (episodes) in the plot; 1: none")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -226,7 +229,7 @@ def _check_in_flight(e: int, episodes: int) -> None:
 
 
 def _nav(args) -> int:
-    overrides = _parse_overrides(args.set)
+    overrides = parse_overrides(args.set)
     _check_in_flight(args.episodes_in_flight, args.episodes)
     _cpu_numerics()
     from dcob_jax.experiments import nav_experiment
@@ -272,13 +275,13 @@ def nav_main(argv=None) -> int:
 
 
 def _humanoid_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="dcob-humanoid", formatter_class=_Formatter, description="The humanoid "
+    p = Parser(prog="dcob-humanoid", formatter_class=Formatter, description="The humanoid "
                 "comparisons of Figs. 6 (crawl) and 8 (jump): DCOB vs GRID3 and GRID5, batched "
                 "over action sets and seeds on MuJoCo MJX (needs the mjx extra).")
     p.add_argument("--task", default="crawl", help="'crawl' or 'jump'")
-    p.add_argument("--seeds", type=_seed_list, default="10", metavar="N|LIST",
+    p.add_argument("--seeds", type=seed_list, default="10", metavar="N|LIST",
                    help="runs per action set: N (seeds 0…N−1) or a list: 5-9, 0,3")
-    p.add_argument("--episodes", type=_int_at_least(1), default=None, metavar="N",
+    p.add_argument("--episodes", type=int_at_least(1), default=None, metavar="N",
                    help="episodes per run (default: crawl 2000, jump 5000)")
     p.add_argument("--preset", default="paper", help="'paper' or 'skyai'")
     p.add_argument("--action-sets", default=None, metavar="A,B,…",
@@ -288,19 +291,19 @@ def _humanoid_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override one setting of the preset, e.g. gamma=0.95 (repeatable)")
     p.add_argument("--out", default=None, metavar="DIR", help="output folder (default: runs/<task>)")
-    p.add_argument("--slots-per-chunk", type=_int_at_least(1), default=2000, metavar="N",
+    p.add_argument("--slots-per-chunk", type=int_at_least(1), default=2000, metavar="N",
                    help="control ticks per compiled chunk; results are saved after each")
-    p.add_argument("--devices", type=_devices, default=None, metavar="all",
+    p.add_argument("--devices", type=devices_flag, default=None, metavar="all",
                    help="'all': shard the worlds over every local device (default: one device)")
     p.add_argument("--backend", default="mjx", choices=("mjx", "native"),
                    help="physics: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
-    p.add_argument("--threads", type=_int_at_least(1), default=None, metavar="N",
+    p.add_argument("--threads", type=int_at_least(1), default=None, metavar="N",
                    help="native: physics threads, at most the CPUs it may use (default: all of them)")
-    p.add_argument("--cpus", type=_cpu_list, default=None, metavar="LIST",
+    p.add_argument("--cpus", type=cpu_list, default=None, metavar="LIST",
                    help="run on these CPUs only (Linux), e.g. 0 or 2-3 (with --parts: spread over them)")
-    p.add_argument("--parts", type=_int_at_least(1), default=1, metavar="N",
+    p.add_argument("--parts", type=int_at_least(1), default=1, metavar="N",
                    help="native: N processes (seeds split), one per core, merged into --out")
-    p.add_argument("--episodes-in-flight", type=_int_at_least(1), default=1, metavar="E",
+    p.add_argument("--episodes-in-flight", type=int_at_least(1), default=1, metavar="E",
                    help="episodes each learner runs at once, ≤ --episodes (1: the paper's)")
     p.add_argument("--long-run", action="store_true",
                    help="the long-run physics: contact pairs, 0.5 ms, Newton 4/4")
@@ -308,12 +311,12 @@ def _humanoid_parser() -> argparse.ArgumentParser:
                    help="gathered (fast on CPU cores), batched (GPU) or auto (by device)")
     p.add_argument("--max-minutes", type=float, default=None, metavar="M",
                    help="stop (resumably) after the chunk that passes M minutes of running")
-    p.add_argument("--max-chunks", type=_int_at_least(1), default=None, metavar="N",
+    p.add_argument("--max-chunks", type=int_at_least(1), default=None, metavar="N",
                    help="stop (resumably) once N chunks are done in all")
     p.add_argument("--init-from", nargs="+", default=None, metavar="DIR",
                    help="start from other runs' checkpoints (their --out) holding these seeds")
     p.add_argument("--no-resume", action="store_true", help="start afresh even if a checkpoint exists")
-    p.add_argument("--smooth", type=_int_at_least(1), default=20, metavar="N",
+    p.add_argument("--smooth", type=int_at_least(1), default=20, metavar="N",
                    help="moving average (episodes) in the plot; 1: none")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -345,7 +348,7 @@ def _init_from_parts(args, out: str) -> list | None:
 
 
 def _humanoid(args) -> int:
-    overrides = _parse_overrides(args.set)
+    overrides = parse_overrides(args.set)
     pin_cpus(args.cpus)  # before JAX starts its CPU backend, which sizes its pool to the CPUs
     _cpu_numerics()
     import_mjx()  # a missing extra is one line, before anything else
@@ -360,9 +363,9 @@ def _humanoid(args) -> int:
     threads = args.threads or len(usable)
     n = len(usable)
     if threads > n:  # more threads than cores only contend for them
-        where = f"with --cpus {_compact(args.cpus)}" if args.cpus else "on this machine"
+        where = f"with --cpus {compact(args.cpus)}" if args.cpus else "on this machine"
         raise UsageError(f"--threads: got {threads}; this process may use {n} CPU"
-                         f"{'s' if n > 1 else ''} ({_compact(usable)}) {where}; expected at most {n}")
+                         f"{'s' if n > 1 else ''} ({compact(usable)}) {where}; expected at most {n}")
     episodes = args.episodes or (2000 if args.task == "crawl" else 5000)  # humanoid_experiment's
     _check_in_flight(args.episodes_in_flight, episodes)
     try:

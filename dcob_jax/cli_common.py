@@ -67,14 +67,14 @@ def one_line(msg) -> str:
     return text[:start] + "(it holds pickled objects: not a file this program wrote)" + text[end:]
 
 
-class _Parser(argparse.ArgumentParser):
+class Parser(argparse.ArgumentParser):
     """argparse with errors as one line, ``<prog>: error: <message>`` (no usage block)."""
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+class Formatter(argparse.ArgumentDefaultsHelpFormatter):
     """One line per option with its default (a switch's is 'off'; a default of None is left
     unsaid: the help text says what leaving the option out means)."""
 
@@ -89,7 +89,7 @@ class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-def _int_at_least(lo: int):
+def int_at_least(lo: int):
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -102,7 +102,7 @@ def _int_at_least(lo: int):
     return parse
 
 
-def _int_ranges(text: str, hint: str, noun: str) -> list[int]:
+def int_ranges(text: str, hint: str, noun: str) -> list[int]:
     """'5,6,7', '5-9' (both ends included) or a mix ('0-2,7') as a list of distinct integers."""
     out: list[int] = []
     for part in text.strip().split(","):
@@ -118,7 +118,7 @@ def _int_ranges(text: str, hint: str, noun: str) -> list[int]:
     return out
 
 
-def _seed_list(text: str) -> list[int]:
+def seed_list(text: str) -> list[int]:
     """--seeds: a count N (seeds 0 … N−1), a list '5,6,7' or a range '5-9' (both ends included),
     or a mix of both ('0-2,7'). A figure's learners can so be split over several processes or
     machines and merged afterwards (scripts/merge_runs.py)."""
@@ -129,16 +129,16 @@ def _seed_list(text: str) -> list[int]:
         if n < 1:
             raise argparse.ArgumentTypeError(f"got {n}; {hint}")
         return list(range(n))
-    return _int_ranges(text, hint, "seed")
+    return int_ranges(text, hint, "seed")
 
 
-def _cpu_list(text: str) -> list[int]:
+def cpu_list(text: str) -> list[int]:
     """--cpus: CPU numbers as a list '0,2', a range '2-3' (both ends included) or a mix; a single
     number is one CPU (not a count, unlike --seeds)."""
-    return _int_ranges(text, "expected CPU numbers like 0, 2-3 or 0,2", "CPU")
+    return int_ranges(text, "expected CPU numbers like 0, 2-3 or 0,2", "CPU")
 
 
-def _compact(cpus) -> str:
+def compact(cpus) -> str:
     """{0, 1, 2, 5} -> '0-2,5'."""
     out, run = [], []
     for c in sorted(cpus):
@@ -174,8 +174,8 @@ def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     allowed = os.sched_getaffinity(0)
     missing = sorted(set(cpus) - allowed)
     if missing:
-        raise UsageError(f"{flag}: got {_compact(cpus)}; CPU {_compact(missing)} is not one this "
-                         f"process may run on; allowed: {_compact(allowed)}")
+        raise UsageError(f"{flag}: got {compact(cpus)}; CPU {compact(missing)} is not one this "
+                         f"process may run on; allowed: {compact(allowed)}")
     tids = [0]
     with contextlib.suppress(OSError):
         tids = [int(t) for t in os.listdir("/proc/self/task")]
@@ -185,7 +185,7 @@ def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     os.sched_setaffinity(0, cpus)
 
 
-def _file_stem(text: str) -> str:
+def file_stem(text: str) -> str:
     seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
     if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:
         raise argparse.ArgumentTypeError(
@@ -193,7 +193,7 @@ def _file_stem(text: str) -> str:
     return text
 
 
-def _devices(text: str) -> str:
+def devices_flag(text: str) -> str:
     if text != "all":
         raise argparse.ArgumentTypeError(
             f"got {text!r}; expected 'all' (shard the worlds over every local device); "
@@ -302,3 +302,9 @@ def import_mjx() -> None:
             f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "
             f"mjx extra: pip install 'dcob_jax[mjx]' (in a checkout: pip install -e '.[mjx]')"
         ) from None
+
+
+# The names these had before they were public, for code outside the package that still uses them
+# (benchmarks/, scripts/); new code imports the public names.
+_Parser, _Formatter, _int_at_least, _seed_list, _cpu_list, _compact, _file_stem, _devices = (
+    Parser, Formatter, int_at_least, seed_list, cpu_list, compact, file_stem, devices_flag)

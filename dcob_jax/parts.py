@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from dcob_jax.cli_common import UsageError, _compact, lock_holder
+from dcob_jax.cli_common import UsageError, compact, lock_holder
 from dcob_jax.runner.progress import NATIVE_FIXED_SHARE, learner_ticks_left, tail_eta_s
 
 # flags a part gets from the parent rather than from the user's command line
@@ -40,12 +40,12 @@ def split_seeds(seeds: list[int], n: int) -> list[list[int]]:
 
 def seeds_flag(seeds: list[int]) -> str:
     """``--seeds`` for exactly these seeds: ranges only ('0-0', not '0', which is a count)."""
-    return ",".join(r if "-" in r else f"{r}-{r}" for r in _compact(seeds).split(","))
+    return ",".join(r if "-" in r else f"{r}-{r}" for r in compact(seeds).split(","))
 
 
 def part_dir(out: str, seeds: list[int]) -> str:
     """``<out>/parts/s0-4`` (``s0-2_7`` for seeds 0, 1, 2, 7)."""
-    return os.path.join(out, "parts", "s" + _compact(seeds).replace(",", "_"))
+    return os.path.join(out, "parts", "s" + compact(seeds).replace(",", "_"))
 
 
 def cpu_groups(cpus: list[int], n: int, threads: int) -> list[list[int]] | None:
@@ -100,7 +100,7 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
     threads = args.threads or max(1, len(cpus) // n)
     groups = cpu_groups(cpus, n, threads)
     if groups is None and args.cpus:  # --cpus is honoured or refused, never dropped
-        raise UsageError(f"--cpus: got {_compact(args.cpus)} ({len(args.cpus)} CPU{'s' if len(args.cpus) > 1 else ''}) for --parts "
+        raise UsageError(f"--cpus: got {compact(args.cpus)} ({len(args.cpus)} CPU{'s' if len(args.cpus) > 1 else ''}) for --parts "
                          f"{n} of {threads} thread(s) each, which need {n * threads} CPUs; give "
                          f"more CPUs, fewer --parts or fewer --threads")
     parts = [dict(seeds=s, dir=part_dir(out, s), cpus=None if groups is None else groups[i],
@@ -312,7 +312,7 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
         os.makedirs(p["dir"], exist_ok=True)
         given = dict(seeds=seeds_flag(p["seeds"]), out=p["dir"], threads=p["threads"])
         if p["cpus"] is not None:
-            given["cpus"] = _compact(p["cpus"])
+            given["cpus"] = compact(p["cpus"])
         argv = [sys.executable, "-c", CHILD, *child_argv(parser, args, **given)]
         log = open(os.path.join(p["dir"], "log.txt"), "a")
         log.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(argv[3:])}\n")
@@ -320,8 +320,8 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
         procs.append((subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                        stdin=subprocess.DEVNULL, start_new_session=True,
                                        preexec_fn=_part_setup(os.getpid())), log))
-        say(f"[{args.task}] part {os.path.basename(p['dir'])}: seeds {_compact(p['seeds'])}, "
-            f"{p['threads']} thread(s)" + (f" on CPUs {_compact(p['cpus'])}" if p["cpus"] else
+        say(f"[{args.task}] part {os.path.basename(p['dir'])}: seeds {compact(p['seeds'])}, "
+            f"{p['threads']} thread(s)" + (f" on CPUs {compact(p['cpus'])}" if p["cpus"] else
                                            " (unpinned: fewer CPUs than the parts need)")
             + f", log {os.path.join(p['dir'], 'log.txt')}")
     try:

@@ -53,10 +53,10 @@ EXTRA_HINT = "pip install 'dcob_jax[mjx]'"
 OUTPUTS = (".dat", ".npz", ".json", "_em.png", "_centres.png")  # of humanoid_bf_<preset>
 
 
-from dcob_jax.cli_common import UsageError, _Formatter, _Parser, run_command  # noqa: E402
+from dcob_jax.cli_common import UsageError, Formatter, Parser, run_command  # noqa: E402
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, formatter_class=_Formatter,
+    p = Parser(prog=PROG, formatter_class=Formatter,
                                 description="The humanoid's ~200 basis functions from random "
                                 "motion on MJX: data, EM with unit deletion and division, BF file "
                                 "(ngnet_em.md §6).")

@@ -23,7 +23,7 @@ import sys
 import time
 from typing import Sequence
 
-from dcob_jax.cli_common import UsageError, _Formatter, _Parser, check_out_dir, quiet_warp, run_command
+from dcob_jax.cli_common import UsageError, Formatter, Parser, check_out_dir, quiet_warp, run_command
 
 PROG = "dcob-replay"
 # what a replay writes: <name>_trajectory.npz, <name>_strip.png, <name>.gif
@@ -31,8 +31,8 @@ OUTPUTS = ("_trajectory.npz", "_strip.png", ".gif")
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = _Parser(
-        prog=PROG, formatter_class=_Formatter,
+    p = Parser(
+        prog=PROG, formatter_class=Formatter,
         description="Replay a saved learner's θ on the humanoid (greedy by default) and write "
                     "<out>/<name>_strip.png, <out>/<name>.gif and <out>/<name>_trajectory.npz; "
                     "one JSON line on stdout says what was run (progress on stderr). A folder "
@@ -144,7 +144,7 @@ def _prepare(a):
     import numpy as np
 
     from dcob_jax.humanoid.config import HUMANOID_TASKS
-    from dcob_jax.humanoid.replay import _basis
+    from dcob_jax.bf.dat_format import load_ngnet
     from dcob_jax.learner import q_lambda
     from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
 
@@ -194,7 +194,7 @@ def _prepare(a):
         _fail(f"--bf: {bf} has SHA-256 {sha[:12]}…; the run used {saved.bf_sha256[:12]}… "
               f"(pass the run's basis file)")
     try:
-        basis = _basis(bf)
+        basis = load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
     except (ValueError, OSError) as err:
         _fail(f"--bf: {err}")
     theta = saved.learner_theta(w)
