@@ -14,30 +14,82 @@ import tempfile
 
 
 class UsageError(ValueError):
-    """Bad input found after parsing; printed as one ``error:`` line, exit status 2."""
+    """Bad input found after parsing; printed as one ``PROG: error:`` line, exit status 2. The one
+    usage-error type of every command (``dcob-nav``, ``dcob-humanoid``, ``dcob-ngnet-em``,
+    ``dcob-replay``)."""
 
 
-class _Parser(argparse.ArgumentParser):
+def run_command(prog: str, parser: argparse.ArgumentParser, body, argv, on_interrupt=None) -> int:
+    """The one convention of every command: parse (a bad flag is one line, exit 2; ``--help``
+    exit 0), run ``body(args)``, and turn a :class:`UsageError` into ``PROG: error: …`` (exit
+    2), an OSError into ``PROG: error: …`` (exit 1) and Ctrl-C into ``on_interrupt(args)``'s line
+    (exit 130). ``DCOB_JAX_DEBUG=1`` shows the traceback behind a line instead."""
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help (0) or a bad flag (2, its line already printed)
+        return e.code if isinstance(e.code, int) else 2
+    try:
+        return body(args)
+    except UsageError as e:
+        if os.environ.get("DCOB_JAX_DEBUG"):
+            raise
+        print(f"{prog}: error: {one_line(e)}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a disk full, a folder removed mid-run: not the user's input
+        if os.environ.get("DCOB_JAX_DEBUG"):
+            raise
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"{prog}: error: {e.strerror or e}{where}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt as e:
+        line = on_interrupt(args, e) if on_interrupt else "interrupted"
+        print(f"\n{prog}: {line}", file=sys.stderr)
+        return 130
+
+
+def one_line(msg) -> str:
+    """A message as one line, without library advice meant for programmers: numpy's
+    ``allow_pickle`` hint (a file holding pickled objects, or not a NumPy file at all) becomes
+    what it means to a user."""
+    text = " ".join(str(msg).split())
+    i = text.find("allow_pickle")
+    if i < 0:
+        return text
+    start = text.rfind("(", 0, max(text.rfind("Error:", 0, i), 0) or i)
+    if start < 0:
+        return text[:text.rfind(" ", 0, i)].rstrip(" :;,") + " (not a file this program wrote)"
+    depth, end = 0, len(text)
+    for k in range(start, len(text)):
+        depth += {"(": 1, ")": -1}.get(text[k], 0)
+        if depth == 0:
+            end = k + 1
+            break
+    return text[:start] + "(it holds pickled objects: not a file this program wrote)" + text[end:]
+
+
+class Parser(argparse.ArgumentParser):
     """argparse with errors as one line, ``<prog>: error: <message>`` (no usage block)."""
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
-    """One line per option with its default (defaults of None or False are left unsaid: the help
-    text says what leaving the option out means)."""
+class Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """One line per option with its default (a switch's is 'off'; a default of None is left
+    unsaid: the help text says what leaving the option out means)."""
 
     def __init__(self, prog):
         super().__init__(prog, max_help_position=30, width=max(110, shutil.get_terminal_size().columns))
 
     def _get_help_string(self, action):
-        if action.default in (None, False):
+        if action.default is None or "(default" in (action.help or ""):
             return action.help
+        if action.default is False:  # a switch
+            return f"{action.help} (default: off)"
         return super()._get_help_string(action)
 
 
-def _int_at_least(lo: int):
+def int_at_least(lo: int):
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -50,7 +102,7 @@ def _int_at_least(lo: int):
     return parse
 
 
-def _int_ranges(text: str, hint: str, noun: str) -> list[int]:
+def int_ranges(text: str, hint: str, noun: str) -> list[int]:
     """'5,6,7', '5-9' (both ends included) or a mix ('0-2,7') as a list of distinct integers."""
     out: list[int] = []
     for part in text.strip().split(","):
@@ -66,7 +118,7 @@ def _int_ranges(text: str, hint: str, noun: str) -> list[int]:
     return out
 
 
-def _seed_list(text: str) -> list[int]:
+def seed_list(text: str) -> list[int]:
     """--seeds: a count N (seeds 0 … N−1), a list '5,6,7' or a range '5-9' (both ends included),
     or a mix of both ('0-2,7'). A figure's learners can so be split over several processes or
     machines and merged afterwards (scripts/merge_runs.py)."""
@@ -77,16 +129,16 @@ def _seed_list(text: str) -> list[int]:
         if n < 1:
             raise argparse.ArgumentTypeError(f"got {n}; {hint}")
         return list(range(n))
-    return _int_ranges(text, hint, "seed")
+    return int_ranges(text, hint, "seed")
 
 
-def _cpu_list(text: str) -> list[int]:
+def cpu_list(text: str) -> list[int]:
     """--cpus: CPU numbers as a list '0,2', a range '2-3' (both ends included) or a mix; a single
     number is one CPU (not a count, unlike --seeds)."""
-    return _int_ranges(text, "expected CPU numbers like 0, 2-3 or 0,2", "CPU")
+    return int_ranges(text, "expected CPU numbers like 0, 2-3 or 0,2", "CPU")
 
 
-def _compact(cpus) -> str:
+def compact(cpus) -> str:
     """{0, 1, 2, 5} -> '0-2,5'."""
     out, run = [], []
     for c in sorted(cpus):
@@ -122,8 +174,8 @@ def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     allowed = os.sched_getaffinity(0)
     missing = sorted(set(cpus) - allowed)
     if missing:
-        raise UsageError(f"{flag}: got {_compact(cpus)}; CPU {_compact(missing)} is not one this "
-                         f"process may run on; allowed: {_compact(allowed)}")
+        raise UsageError(f"{flag}: got {compact(cpus)}; CPU {compact(missing)} is not one this "
+                         f"process may run on; allowed: {compact(allowed)}")
     tids = [0]
     with contextlib.suppress(OSError):
         tids = [int(t) for t in os.listdir("/proc/self/task")]
@@ -133,7 +185,7 @@ def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     os.sched_setaffinity(0, cpus)
 
 
-def _file_stem(text: str) -> str:
+def file_stem(text: str) -> str:
     seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
     if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:
         raise argparse.ArgumentTypeError(
@@ -141,7 +193,7 @@ def _file_stem(text: str) -> str:
     return text
 
 
-def _devices(text: str) -> str:
+def devices_flag(text: str) -> str:
     if text != "all":
         raise argparse.ArgumentTypeError(
             f"got {text!r}; expected 'all' (shard the worlds over every local device); "
@@ -150,9 +202,10 @@ def _devices(text: str) -> str:
 
 
 
-def check_out_dir(path: str, flag: str = "--out") -> None:
+def check_out_dir(path: str, flag: str = "--out", create: bool = True) -> None:
     """``path`` is a folder this process can write in (made if missing), or a UsageError that
-    says why not: a file, under a file, or not writable."""
+    says why not: a file, under a file, or not writable. ``create=False``: nothing is made; the
+    nearest existing folder is probed instead (a check before other checks that may fail)."""
     full = os.path.abspath(path)
     probe = full
     while not os.path.exists(probe):  # the nearest existing ancestor
@@ -165,8 +218,9 @@ def check_out_dir(path: str, flag: str = "--out") -> None:
             raise UsageError(f"{flag}: {path!r} is a file; expected a folder")
         raise UsageError(f"{flag}: {path!r} cannot be a folder: {probe!r} is a file")
     try:
-        os.makedirs(full, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=full, prefix=".write-test-"):
+        if create:
+            os.makedirs(full, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=full if create else probe, prefix=".write-test-"):
             pass
     except OSError as e:
         raise UsageError(f"{flag}: cannot write in {path!r} ({e.strerror or e})") from None
@@ -202,6 +256,26 @@ def out_dir_lock(out: str, name: str, prog: str, flag: str = "--out"):
         f.close()
 
 
+def lock_holder(out: str, name: str) -> str | None:
+    """The pid written in ``<out>/.<name>.lock`` while a live process holds it (see
+    :func:`out_dir_lock`), else None. Takes the lock for an instant if it is free."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        return None
+    path = os.path.join(out, f".{name}.lock")
+    if not os.path.exists(path):
+        return None
+    with open(path, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            return f.read().strip() or "?"
+        fcntl.flock(f, fcntl.LOCK_UN)
+    return None
+
+
 @contextlib.contextmanager
 def quiet_warp():
     """Swallow the "Failed to import warp" / "Failed to import mujoco_warp" lines that
@@ -228,3 +302,9 @@ def import_mjx() -> None:
             f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "
             f"mjx extra: pip install 'dcob_jax[mjx]' (in a checkout: pip install -e '.[mjx]')"
         ) from None
+
+
+# The names these had before they were public, for code outside the package that still uses them
+# (benchmarks/, scripts/); new code imports the public names.
+_Parser, _Formatter, _int_at_least, _seed_list, _cpu_list, _compact, _file_stem, _devices = (
+    Parser, Formatter, int_at_least, seed_list, cpu_list, compact, file_stem, devices_flag)

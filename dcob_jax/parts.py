@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from dcob_jax.cli_common import UsageError, _compact
+from dcob_jax.cli_common import UsageError, compact, lock_holder
 from dcob_jax.runner.progress import NATIVE_FIXED_SHARE, learner_ticks_left, tail_eta_s
 
 # flags a part gets from the parent rather than from the user's command line
@@ -40,12 +40,12 @@ def split_seeds(seeds: list[int], n: int) -> list[list[int]]:
 
 def seeds_flag(seeds: list[int]) -> str:
     """``--seeds`` for exactly these seeds: ranges only ('0-0', not '0', which is a count)."""
-    return ",".join(r if "-" in r else f"{r}-{r}" for r in _compact(seeds).split(","))
+    return ",".join(r if "-" in r else f"{r}-{r}" for r in compact(seeds).split(","))
 
 
 def part_dir(out: str, seeds: list[int]) -> str:
     """``<out>/parts/s0-4`` (``s0-2_7`` for seeds 0, 1, 2, 7)."""
-    return os.path.join(out, "parts", "s" + _compact(seeds).replace(",", "_"))
+    return os.path.join(out, "parts", "s" + compact(seeds).replace(",", "_"))
 
 
 def cpu_groups(cpus: list[int], n: int, threads: int) -> list[list[int]] | None:
@@ -99,8 +99,19 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
     cpus = args.cpus or usable
     threads = args.threads or max(1, len(cpus) // n)
     groups = cpu_groups(cpus, n, threads)
+    if groups is None and args.cpus:  # --cpus is honoured or refused, never dropped
+        raise UsageError(f"--cpus: got {compact(args.cpus)} ({len(args.cpus)} CPU{'s' if len(args.cpus) > 1 else ''}) for --parts "
+                         f"{n} of {threads} thread(s) each, which need {n * threads} CPUs; give "
+                         f"more CPUs, fewer --parts or fewer --threads")
     parts = [dict(seeds=s, dir=part_dir(out, s), cpus=None if groups is None else groups[i],
                   threads=threads) for i, s in enumerate(split_seeds(args.seeds, n))]
+    live = [(os.path.basename(p["dir"]), lock_holder(p["dir"], args.task)) for p in parts]
+    live = [f"{d} (pid {pid})" for d, pid in live if pid is not None]
+    if live:
+        raise UsageError(f"--parts: parts of an earlier command are still running in "
+                         f"{os.path.join(out, 'parts')}: {', '.join(live)}; wait for them to end "
+                         f"or stop them (kill PID), then run this command again")
+    parts[0]["finished"] = _check_out(out, args.task, parts, args.no_resume)
     planned = {os.path.basename(p["dir"]) for p in parts}
     parts_root = os.path.join(out, "parts")
     old = sorted(d for d in (os.listdir(parts_root) if os.path.isdir(parts_root) else ())
@@ -111,6 +122,31 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
                          f"not of the {n} parts {', '.join(sorted(planned))} asked for; rerun with "
                          f"the --parts and --seeds that made them, or add --no-resume to start over")
     return parts
+
+
+def _check_out(out: str, task: str, parts: list[dict], no_resume: bool) -> bool:
+    """The output-folder rule (:mod:`dcob_jax.results.outdir`) for the merged figure in ``out``:
+    True where ``out`` holds a finished figure whose parts are all finished there too (each part
+    then checks its settings and runs nothing, and the merged files are kept as they are); False
+    where there is nothing of ``task`` in ``out`` or the parts can continue (each has its
+    checkpoint or its finished results); an OutDirRefused (one line) otherwise."""
+    from dcob_jax.results import outdir
+
+    files = outdir.present(out, task)
+    if not files or no_resume:
+        return False
+    done = [bool((outdir.read_json(os.path.join(p["dir"], task + ".json")) or {}).get("complete"))
+            for p in parts]
+    ckpt = [os.path.isfile(os.path.join(p["dir"], task + ".ckpt.npz")) for p in parts]
+    meta = outdir.read_json(os.path.join(out, task + ".json")) or {}
+    if meta.get("complete") and all(done):
+        return True
+    if all(d or c for d, c in zip(done, ckpt)):
+        return False
+    lost = [os.path.basename(p["dir"]) for p, d, c in zip(parts, done, ckpt) if not (d or c)]
+    raise outdir.OutDirRefused(out, files, f"{'a finished' if meta.get('complete') else 'an unfinished'} "
+                               f"figure whose parts {', '.join(lost)} have neither a checkpoint nor "
+                               f"finished results there (they cannot be continued)")
 
 
 class _Watch:
@@ -239,10 +275,29 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def _default_sigint():  # in the part, before it starts Python
-    # A command started in the background of a shell script inherits SIGINT *ignored*, and a
-    # Python started so never turns SIGINT into KeyboardInterrupt: the parts would not stop.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _part_setup(parent: int):
+    """In the part, between fork and exec: SIGINT's default back, and (Linux) SIGKILL when the
+    parent dies, so that no part outlives the command that started it (a SIGKILL of the parent,
+    an out-of-memory kill, a job's time limit). The kernel sends it when the parent *thread* that
+    started the part ends: :func:`run_parts` starts the parts from the thread that then waits for
+    them, so that thread lives as long as the parts are wanted. A part's saved chunks survive a
+    SIGKILL (checkpoints are written atomically); the same command resumes them."""
+    def setup():
+        # A command started in the background of a shell script inherits SIGINT *ignored*, and a
+        # Python started so never turns SIGINT into KeyboardInterrupt: the parts would not stop.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+        if sys.platform.startswith("linux"):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+            if os.getppid() != parent:  # the parent died before the line above: go too
+                os._exit(1)
+
+    return setup
 
 
 def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=print) -> list[int]:
@@ -257,16 +312,16 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
         os.makedirs(p["dir"], exist_ok=True)
         given = dict(seeds=seeds_flag(p["seeds"]), out=p["dir"], threads=p["threads"])
         if p["cpus"] is not None:
-            given["cpus"] = _compact(p["cpus"])
+            given["cpus"] = compact(p["cpus"])
         argv = [sys.executable, "-c", CHILD, *child_argv(parser, args, **given)]
         log = open(os.path.join(p["dir"], "log.txt"), "a")
         log.write(f"\n# {time.strftime('%Y-%m-%d %H:%M:%S')} {' '.join(argv[3:])}\n")
         log.flush()
         procs.append((subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
                                        stdin=subprocess.DEVNULL, start_new_session=True,
-                                       preexec_fn=_default_sigint), log))
-        say(f"[{args.task}] part {os.path.basename(p['dir'])}: seeds {_compact(p['seeds'])}, "
-            f"{p['threads']} thread(s)" + (f" on CPUs {_compact(p['cpus'])}" if p["cpus"] else
+                                       preexec_fn=_part_setup(os.getpid())), log))
+        say(f"[{args.task}] part {os.path.basename(p['dir'])}: seeds {compact(p['seeds'])}, "
+            f"{p['threads']} thread(s)" + (f" on CPUs {compact(p['cpus'])}" if p["cpus"] else
                                            " (unpinned: fewer CPUs than the parts need)")
             + f", log {os.path.join(p['dir'], 'log.txt')}")
     try:
@@ -275,12 +330,8 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
             line = watch.poll()
             if line and not args.quiet:
                 say(line)
-            for (pr, _), p in zip(procs, parts):
-                if pr.returncode not in (None, 0, 130):
-                    _stop(procs)
-                    log_path = os.path.join(p["dir"], "log.txt")
-                    raise UsageError(f"part {os.path.basename(p['dir'])} failed (exit status "
-                                     f"{pr.returncode}: {_last_line(log_path)!r}); its log: {log_path}")
+            _check_failed(procs, parts)
+        _check_failed(procs, parts)  # parts that all ended within the last poll
     except KeyboardInterrupt:
         _stop(procs)
         raise
@@ -293,6 +344,20 @@ def run_parts(parser, args, out: str, parts: list[dict], *, tick_s: float, say=p
     if line and not args.quiet:
         say(line)
     return [pr.returncode for pr, _ in procs]
+
+
+def _check_failed(procs, parts) -> None:
+    """A UsageError naming every part that ended with an error (others are stopped first):
+    nothing is merged from a figure one of whose parts failed."""
+    failed = [(p, pr.returncode) for (pr, _), p in zip(procs, parts)
+              if pr.poll() not in (None, 0, 130)]
+    if not failed:
+        return
+    _stop(procs)
+    what = "; ".join(f"part {os.path.basename(p['dir'])} (exit status {code}: "
+                     f"{_last_line(os.path.join(p['dir'], 'log.txt'))!r})" for p, code in failed)
+    raise UsageError(f"--parts: {len(failed)} of {len(parts)} parts failed, nothing was merged: "
+                     f"{what}; logs: {os.path.join(os.path.dirname(parts[0]['dir']), 's*', 'log.txt')}")
 
 
 def _stop(procs, timeout_s: float = 120.0) -> None:

@@ -370,10 +370,11 @@ def saved_file(tmp_path_factory, cfg, basis):
 def test_cli_errors_name_the_flag(saved_file, tmp_path, args, flag, capsys):
     if args and args[0] != "--theta":
         args = ["--theta", str(saved_file)] + args
-    with pytest.raises(SystemExit) as err:
-        replay_cli.main(args + ["--out", str(tmp_path / "out")])
-    msg = str(err.value)
-    assert msg.startswith(f"error: {flag}") and "\n" not in msg
+    assert replay_cli.main(args + ["--out", str(tmp_path / "out")]) == 2
+    captured = capsys.readouterr()
+    lines = [ln for ln in captured.err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"dcob-replay: error: {flag}"), captured.err
+    assert captured.out == ""
     assert not (tmp_path / "out").exists()  # nothing ran
 
 
@@ -389,27 +390,73 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     assert meta["task"] == "crawl" and meta["episode_return"] == pytest.approx(t.episode_return)
     with pytest.raises(ValueError, match="not a trajectory file"):
         rp.load_trajectory(saved_file)
-    try:
-        # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
-        replay_cli.main(["--trajectory", str(traj), "--out", str(out), "--fps", "50",
-                         "--width", "64", "--height", "48", "--snapshots", "4"])
-    except SystemExit as err:
-        if "rendering:" in str(err):
-            pytest.skip(str(err))
-        raise
-    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    render = ["--trajectory", str(traj), "--out", str(out), "--fps", "50", "--width", "64",
+              "--height", "48", "--snapshots", "4"]
+    # the folder holds a replay's output: not written into unasked, one line naming it
+    assert replay_cli.main(render) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"dcob-replay: error: --out: {out} holds replay outputs "
+                          f"(DCOB_seed3_trajectory.npz)") and "--overwrite" in err
+    # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
+    code = replay_cli.main(render + ["--overwrite"])
+    captured = capsys.readouterr()
+    if code == 2 and "rendering:" in captured.err:
+        pytest.skip(captured.err)
+    assert code == 0, captured.err
+    rec = json.loads(captured.out)  # stdout is the one JSON line, nothing else
     assert rec["frames"] == 14 and len(rec["snapshot_times"]) == 4
     assert os.path.getsize(out / "DCOB_seed3.gif") > 0
     assert os.path.getsize(out / "DCOB_seed3_strip.png") > 0
 
 
-def test_cli_best_of_a_set(saved_file, tmp_path, capsys):
-    """--best replays every learner of the set (one compile) and keeps the highest return."""
-    replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
-                     "--seconds", "0.2", "--no-render"])
-    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+@pytest.mark.parametrize("jobs", ["1", "2"], ids=["one process", "two processes"])
+def test_cli_best_of_a_set(saved_file, tmp_path, capsys, jobs):
+    """--best replays every learner of the set (one compile per process) and keeps the highest
+    return, with one progress line per learner; on two processes the same numbers."""
+    assert replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
+                            "--seconds", "0.2", "--no-render", "--jobs", jobs]) == 0
+    captured = capsys.readouterr()
+    rec = json.loads(captured.out)
+    progress = [ln for ln in captured.err.splitlines() if ln.startswith("[replay] ") and "/2 " in ln]
+    assert len(progress) == 2 and {ln.split()[2] for ln in progress} == {"DCOB_seed3:", "DCOB_seed4:"}
     cands = rec["candidates"]
     assert [c["seed"] for c in cands] == [3, 4]
     best = max(cands, key=lambda c: c["episode_return"])
     assert rec["learner_seed"] == best["seed"] and rec["episode_return"] == best["episode_return"]
     assert (tmp_path / f"DCOB_seed{best['seed']}_best_trajectory.npz").exists()
+
+
+def test_cli_best_on_processes_equals_one_process(saved_file, tmp_path, capsys):
+    out = {}
+    for jobs in ("1", "2"):
+        assert replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out",
+                                str(tmp_path / jobs), "--seconds", "0.2", "--no-render",
+                                "--jobs", jobs]) == 0
+        out[jobs] = json.loads(capsys.readouterr().out)
+    assert out["1"]["candidates"] == out["2"]["candidates"]
+    a, b = (np.load(next((tmp_path / j).glob("*_trajectory.npz"))) for j in ("1", "2"))
+    np.testing.assert_array_equal(a["qpos"], b["qpos"])
+
+
+def test_cli_render_without_the_asked_gl_is_one_line(saved_file, tmp_path, capsys):
+    """MUJOCO_GL=osmesa where OSMesa is missing: one line, without mujoco's "Exception ignored"
+    traceback before it and without suggesting osmesa again."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "t"
+    assert replay_cli.main(["--theta", str(saved_file), "--learner", "0", "--out", str(out),
+                            "--seconds", "0.05", "--no-render"]) == 0
+    traj = next(out.glob("*_trajectory.npz"))
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, MUJOCO_GL="osmesa", PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    p = subprocess.run([sys.executable, "-c", "import sys; from dcob_jax.humanoid.replay_cli import main; "
+                        "sys.exit(main(sys.argv[1:]))", "--trajectory", str(traj), "--out",
+                        str(tmp_path / "r"), "--width", "32", "--height", "24"],
+                       capture_output=True, text=True, env=env, timeout=300)
+    if p.returncode == 0:
+        pytest.skip("OSMesa works here")
+    assert p.returncode == 2, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("dcob-replay: error: rendering: "), p.stderr
+    assert "MUJOCO_GL=egl or glfw" in lines[0] and "osmesa works" not in lines[0]

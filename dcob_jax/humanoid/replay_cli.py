@@ -14,6 +14,8 @@ the file :mod:`dcob_jax.results.learners`, the pictures :mod:`dcob_jax.humanoid.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import glob
 import json
 import os
 import re
@@ -21,59 +23,75 @@ import sys
 import time
 from typing import Sequence
 
-import jax
-import numpy as np
+from dcob_jax.cli_common import UsageError, Formatter, Parser, check_out_dir, quiet_warp, run_command
 
-from dcob_jax.humanoid.config import HUMANOID_TASKS
-from dcob_jax.humanoid.replay import _basis, load_trajectory, make_replay, run_replay
-from dcob_jax.learner import q_lambda
-from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
+PROG = "dcob-replay"
+# what a replay writes: <name>_trajectory.npz, <name>_strip.png, <name>.gif
+OUTPUTS = ("_trajectory.npz", "_strip.png", ".gif")
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="dcob-replay",
+    p = Parser(
+        prog=PROG, formatter_class=Formatter,
         description="Replay a saved learner's θ on the humanoid (greedy by default) and write "
                     "<out>/<name>_strip.png, <out>/<name>.gif and <out>/<name>_trajectory.npz; "
-                    "one JSON line on stdout says what was run.")
+                    "one JSON line on stdout says what was run (progress on stderr). A folder "
+                    "that holds replay outputs (a folder of committed figures, an earlier "
+                    "replay) is not written into without --overwrite.")
     src = p.add_argument_group("what to replay")
-    src.add_argument("--theta", help="a saved-learner file <stem>_theta.npz, or a run's "
-                                     "checkpoint <name>.ckpt.npz (its learners mid-run)")
+    src.add_argument("--theta", help="<stem>_theta.npz, or a run's <name>.ckpt.npz (mid-run)")
     src.add_argument("--learner", type=int, help="the learner's position in the file")
     src.add_argument("--action-set", help="select the learner by action set (with --seed)")
     src.add_argument("--seed", type=int, help="select the learner by seed (with --action-set)")
     src.add_argument("--hyper-index", type=int, help="where the run had several settings")
     src.add_argument("--best", metavar="ACTION_SET",
-                     help="replay every learner of this action set and keep the one with the "
-                          "highest return (no --learner/--action-set/--seed)")
-    src.add_argument("--bf", help="the run's basis file (.dat); default: the shipped set of the "
-                                  "run's preset; its SHA-256 must match the file's bf_sha256")
+                     help="replay every learner of this set, keep the highest return")
+    src.add_argument("--bf", help="the run's basis file (default: the preset's shipped set)")
     src.add_argument("--trajectory", help="render a saved <name>_trajectory.npz instead of "
                                           "replaying (no --theta)")
     run = p.add_argument_group("the replay")
     run.add_argument("--seconds", type=float, help="stop after this much simulated time "
                                                    "(default: at the episode's end)")
-    run.add_argument("--backend", default="native", help="native (default) | mjx")
-    run.add_argument("--policy", default="greedy", help="greedy (default) | boltzmann")
-    run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the run's "
-                                               "schedule at the learner's final episode count)")
+    run.add_argument("--backend", default="native", help="native | mjx")
+    run.add_argument("--policy", default="greedy", help="greedy | boltzmann")
+    run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the learner's final one)")
     run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
+    run.add_argument("--jobs", type=int, default=None, metavar="N",
+                     help="--best: processes replaying candidates at once (default: the CPUs "
+                          "this process may use, at most the candidates)")
     out = p.add_argument_group("output")
     out.add_argument("--out", required=True, help="output directory (created)")
+    out.add_argument("--overwrite", action="store_true",
+                     help="write into a folder holding replay outputs")
     out.add_argument("--name", help="file stem (default: <ACTIONSET>_seed<S>)")
     out.add_argument("--fps", type=float, default=20.0, help="GIF frames per second of "
-                                                             "simulated time (default 20)")
-    out.add_argument("--width", type=int, default=320)
-    out.add_argument("--height", type=int, default=240)
+                                                             "simulated time")
+    out.add_argument("--width", type=int, default=320, help="picture width, pixels")
+    out.add_argument("--height", type=int, default=240, help="picture height, pixels")
     out.add_argument("--snapshots", type=int, default=8, help="pictures in the strip")
     out.add_argument("--rows", type=int, default=1, help="rows of the strip")
     out.add_argument("--no-render", action="store_true",
-                     help="write the trajectory only (render elsewhere with --trajectory)")
+                     help="the trajectory only (render it with --trajectory)")
     return p
 
 
 def _fail(msg: str):
-    raise SystemExit(f"error: {msg}")
+    raise UsageError(msg)
+
+
+def _check_out(a) -> None:
+    """--out writable, and (the output-folder rule, :mod:`dcob_jax.results.outdir`) holding no
+    replay outputs unless --overwrite: a folder of committed figures (docs/fig7) or an earlier
+    replay is not written into unasked."""
+    check_out_dir(a.out)
+    if a.overwrite:
+        return
+    there = sorted(os.path.basename(f) for ext in OUTPUTS
+                   for f in glob.glob(os.path.join(glob.escape(a.out), "*" + ext)))
+    if there:
+        from dcob_jax.results.outdir import OutDirRefused
+
+        raise UsageError(OutDirRefused(a.out, there, "replay outputs").line("--out", "--overwrite"))
 
 
 def _validate(a) -> None:
@@ -105,6 +123,8 @@ def _validate(a) -> None:
         _fail(f"--tau: {a.tau}; needs --policy boltzmann and a value > 0")
     if a.seconds is not None and not a.seconds > 0:
         _fail(f"--seconds: {a.seconds}; expected > 0")
+    if a.jobs is not None and a.jobs < 1:
+        _fail(f"--jobs: {a.jobs}; expected >= 1")
     if a.learner is not None and a.learner < 0:
         _fail(f"--learner: {a.learner}; expected >= 0")
     if not 0 < a.fps <= 200:
@@ -116,12 +136,18 @@ def _validate(a) -> None:
             _fail(f"--{flag}: {v}; expected {lo}…{hi}")
     if a.name is not None and not re.match(r"^[A-Za-z0-9_.\-]+$", a.name):
         _fail(f"--name: {a.name!r}; use letters, digits, '_', '-', '.'")
-    if os.path.exists(a.out) and not os.path.isdir(a.out):
-        _fail(f"--out: {a.out!r} exists and is not a directory")
+    check_out_dir(a.out, create=False)  # a file, under a file, not writable: one line, nothing made
 
 
 def _prepare(a):
     """Load and cross-check the saved learner, the config and the basis file (no physics)."""
+    import numpy as np
+
+    from dcob_jax.humanoid.config import HUMANOID_TASKS
+    from dcob_jax.bf.dat_format import load_ngnet
+    from dcob_jax.learner import q_lambda
+    from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
+
     try:
         saved = load_theta(a.theta)
     except ValueError as err:
@@ -168,7 +194,7 @@ def _prepare(a):
         _fail(f"--bf: {bf} has SHA-256 {sha[:12]}…; the run used {saved.bf_sha256[:12]}… "
               f"(pass the run's basis file)")
     try:
-        basis = _basis(bf)
+        basis = load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
     except (ValueError, OSError) as err:
         _fail(f"--bf: {err}")
     theta = saved.learner_theta(w)
@@ -187,6 +213,8 @@ def _jax_setup() -> None:
     """As the other command-line tools: the learner's CPU numerics (the AVX cap, so a replay
     rounds like the run; ``DCOB_JAX_CPU_FMA=1`` keeps FMA) and the compilation cache
     (``DCOB_JAX_CACHE``; off with ``0``), before the first JAX computation."""
+    import jax
+
     if not os.environ.get("DCOB_JAX_CPU_FMA"):
         from dcob_jax.numerics import cpu_batch_invariance
 
@@ -200,8 +228,91 @@ def _jax_setup() -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``dcob-replay``: see ``--help``."""
-    a = _parser().parse_args(argv)
+    def interrupted(a, e):
+        return "interrupted; nothing more was written"
+
+    return run_command(PROG, _parser(), _body, argv, interrupted)
+
+
+def _replay_all(a, r, saved, cands, cfg, basis, tau) -> list:
+    """[(learner, trajectory, info)] of every candidate, in candidate order. With --best, one
+    line per learner as it finishes, and the candidates spread over ``--jobs`` processes (each
+    builds the replay once; a learner's replay is the same wherever it runs)."""
+    from dcob_jax.cli_common import usable_cpus
+    from dcob_jax.humanoid.replay import run_replay
+
+    jobs = min(len(cands), a.jobs or len(usable_cpus()))
+    t0 = time.perf_counter()
+    done = []
+
+    def said(k_done, w, i_):
+        done.append(w)
+        if a.best is not None:
+            _say(f"[replay] {len(done)}/{len(cands)} {saved.label(w)}: return "
+                 f"{i_['episode_return']:+.3f} ({i_['end']} at {i_['simulated_s']:.2f} s "
+                 f"simulated), {time.perf_counter() - t0:.1f} s in all")
+
+    if jobs <= 1:
+        runs = []
+        for k, w in enumerate(cands):
+            runs.append((w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
+                                        seconds=a.seconds)))
+            said(k, w, runs[-1][2])
+        return runs
+    import concurrent.futures as cf
+    import multiprocessing as mp
+
+    if a.best is not None:
+        _say(f"[replay] {len(cands)} {saved.set_names[saved.set_index[cands[0]]]} learners on "
+             f"{jobs} processes")
+    spec = dict(cfg=cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
+                backend=a.backend, greedy=a.policy == "greedy", tau=tau)
+    got = {}
+    with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
+                                initializer=_worker_start, initargs=(spec,)) as pool:
+        futs = {pool.submit(_worker_replay, w, saved.learner_theta(w), a.policy_seed, a.seconds): w
+                for w in cands}
+        for f in cf.as_completed(futs):
+            w = futs[f]
+            got[w] = f.result()
+            said(0, w, got[w][1])
+    return [(w, *got[w]) for w in cands]
+
+
+_WORKER: dict = {}
+
+
+def _worker_start(spec: dict) -> None:
+    """A --best worker process: the learner's numerics, then its one replay build (quietly)."""
+    _jax_setup()
+    with quiet_warp():
+        from dcob_jax.humanoid.replay import make_replay
+
+        _WORKER["replay"] = make_replay(**spec)
+
+
+def _worker_replay(w, theta, seed, seconds):
+    from dcob_jax.humanoid.replay import run_replay
+
+    with quiet_warp():
+        return run_replay(_WORKER["replay"], theta, seed=seed, seconds=seconds)
+
+
+def _say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _body(a) -> int:
     _validate(a)
+    with quiet_warp():  # MJX's "Failed to import warp" lines: stdout holds the JSON line only
+        return _replay(a)
+
+
+def _replay(a) -> int:
+    import numpy as np
+
+    from dcob_jax.humanoid.replay import load_trajectory, make_replay
+
     _jax_setup()
     t0 = time.perf_counter()
     report = dict(command="replay")
@@ -215,14 +326,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
             "_trajectory")
         report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
+        _check_out(a)
     else:
         saved, cands, cfg, bf, sha, basis, tau = _prepare(a)
+        _check_out(a)
         task = cfg.task
         os.makedirs(a.out, exist_ok=True)
         r = make_replay(cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
                         backend=a.backend, greedy=a.policy == "greedy", tau=tau)
-        runs = [(w, *run_replay(r, saved.learner_theta(w), seed=a.policy_seed,
-                                seconds=a.seconds)) for w in cands]
+        runs = _replay_all(a, r, saved, cands, cfg, basis, tau)
         # the highest return (the first of equals)
         w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
         if a.best is not None:
@@ -254,11 +366,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         t1 = time.perf_counter()
         m = render.render_model()
         try:
-            frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
-                                          camera=render.default_camera(task))
+            with _no_unraisable():  # mujoco's failed GL context's "Exception ignored" traceback
+                frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
+                                              camera=render.default_camera(task))
         except render.RenderUnavailable as err:
-            _fail(f"rendering: {err} (the trajectory is written; set MUJOCO_GL=egl or osmesa "
-                  f"and render it with --trajectory)")
+            # the failed context is freed only once this error has been reported: its
+            # "Exception ignored" traceback stays unsaid for the rest of this (ending) command
+            sys.unraisablehook = lambda *_: None
+            gl = os.environ.get("MUJOCO_GL", "")
+            others = " or ".join(b for b in ("egl", "osmesa", "glfw") if b != gl.lower())
+            _fail(f"rendering: {err} (the trajectory is written; render it with --trajectory "
+                  f"where MUJOCO_GL={others} works)")
         strip = os.path.join(a.out, f"{name}_strip.png")
         gif = os.path.join(a.out, f"{name}.gif")
         title = (f"{meta['set_name']} {task}, seed {meta['learner_seed']}, "
@@ -278,6 +396,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     report["wall_s"] = round(time.perf_counter() - t0, 3)
     print(json.dumps(report, sort_keys=True))
     return 0
+
+
+@contextlib.contextmanager
+def _no_unraisable():
+    """Errors Python can only report as "Exception ignored in …" (a GL context's __del__ after
+    its creation failed) are dropped while rendering; the failure itself is one line."""
+    import gc
+
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda *_: None
+    try:
+        yield
+    finally:
+        gc.collect()
+        sys.unraisablehook = hook
 
 
 if __name__ == "__main__":

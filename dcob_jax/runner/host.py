@@ -40,6 +40,7 @@ import jax
 import numpy as np
 
 from dcob_jax.checks import check_positive_int
+from dcob_jax.results import outdir
 from dcob_jax.results.io import RunResult, atomic_json, environment_info, save_result
 from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint, save_checkpoint
 from dcob_jax.runner.experiment import WORLD_AXIS, Experiment
@@ -87,6 +88,11 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
                                                       max_seconds, devices)
     inputs = jax.tree.map(np.asarray, exp.device_inputs())
     fp = fingerprint(exp, slots_per_chunk)
+    # the output folder's rule (dcob_jax.results.outdir): finished results are never replaced
+    if out_dir is not None and outdir.claim(
+            out_dir, name, resume=resume, metadata=exp.metadata, slots_per_chunk=slots_per_chunk,
+            need=("_theta.npz",) if save_theta else ()) == outdir.FINISHED:
+        return outdir.load_finished(out_dir, name)
     paths = None if out_dir is None else _paths(out_dir, name)
 
     t0 = time.perf_counter()
