@@ -21,6 +21,7 @@ import jax.numpy as jnp  # noqa: E402
 from dcob_jax import action_sets as asets  # noqa: E402
 from dcob_jax.dcob import nearest_bf_distances  # noqa: E402
 from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets  # noqa: E402
+from dcob_jax.ngnet_file import file_sha256  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
 from dcob_jax.humanoid import render, replay as rp, replay_cli  # noqa: E402
 from dcob_jax.bf import load_ngnet  # noqa: E402
@@ -347,7 +348,7 @@ def saved_file(tmp_path_factory, cfg, basis):
     path = tmp_path_factory.mktemp("theta") / "crawl_theta.npz"
     return learners.save_theta(path, th, set_names=["DCOB", "GRID3"], set_index=[0, 0, 1],
                                seed=[3, 4, 3], num_actions=[606, 243], task="crawl",
-                               preset="paper", bf_sha256=learners.file_sha256(BF),
+                               preset="paper", bf_sha256=file_sha256(BF),
                                n_eps=[2000] * 3, config=cfg)
 
 

@@ -144,9 +144,9 @@ def _prepare(a):
     import numpy as np
 
     from dcob_jax.humanoid.config import HUMANOID_TASKS
-    from dcob_jax.bf.dat_format import load_ngnet
+    from dcob_jax.ngnet_file import file_sha256, load_ngnet
     from dcob_jax.learner import q_lambda
-    from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta, select_learner
+    from dcob_jax.results.learners import config_from_dict, load_theta, select_learner
 
     try:
         saved = load_theta(a.theta)

@@ -18,7 +18,6 @@ import numpy as np
 
 from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.learner.config import LearnerConfig
-from dcob_jax.ngnet_file import file_sha256  # noqa: F401  (read by replay_cli from here)
 
 
 THETA_FORMAT = "dcob_jax.theta/1"
