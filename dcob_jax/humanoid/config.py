@@ -11,6 +11,7 @@ from dcob_jax.checks import check_choice, check_int, check_intervals, check_pres
 from dcob_jax.learner.config import LearnerConfig
 
 HUMANOID_TASKS = ("crawl", "jump")
+CONTACT_NAMES = ("legacy", "calibrated")  # the settings of model.CONTACT_SETTINGS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,6 +52,11 @@ class HumanoidConfig:
     ls_iterations: int = 10
     friction: float = 2.0
     contact_timeconst: float = 0.001
+    # the contact formulation (issue 26), a name of model.CONTACT_SETTINGS: 'legacy' (the model
+    # every committed figure was learned on, bit for bit; also what a saved config without this
+    # field means) | 'calibrated' (the implicit PD inside the constraint solve via hinge armature
+    # δt·K_d, and hard friction, calibrated against the ODE reference)
+    contact: str = "legacy"
 
     def __post_init__(self) -> None:
         check_preset(self.preset)
@@ -79,6 +85,13 @@ class HumanoidConfig:
         check_int("ls_iterations", self.ls_iterations, 1, 1000)
         check_range("friction", self.friction, 0.0, 100.0, lo_open=True)
         check_range("contact_timeconst", self.contact_timeconst, 0.0, 1.0, lo_open=True)
+        check_choice("contact", self.contact, CONTACT_NAMES)
+        if self.contact != "legacy" and self.friction != 2.0:
+            raise ValueError(f"friction: {self.friction!r} applies to contact='legacy' only; "
+                             f"contact={self.contact!r} fixes its own friction")
+        if self.contact != "legacy" and self.self_collision == "all":
+            raise ValueError(f"self_collision: 'all' has no explicit contact pairs, which "
+                             f"contact={self.contact!r} needs (its friction solref); use 'pairs'")
 
     @property
     def tick_s(self) -> float:

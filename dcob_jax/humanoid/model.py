@@ -145,6 +145,24 @@ SELF_PAIRS = (
 SELF_COLLISION = ("all", "pairs", "none")
 SOLIMP_DEFAULT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp (spec §6.2)
 
+# The contact formulations of HumanoidConfig.contact (issue 26).
+# 'legacy': the model of every committed figure: pyramidal cones, friction cfg.friction, the
+#   implicit PD through the integrator (MJX: implicitfast; native: Euler's damping step, which
+#   MuJoCo applies AFTER the constraint solve, so the contact solve sees the bare mass matrix
+#   and the feet slide where the authors' ODE, whose PD sits inside its LCP, holds them).
+# 'calibrated': the PD's implicit damping inside the constraint solve — every hinge gets
+#   armature δt·K_d and no joint damping, the actuators apply the clamped PD force of the
+#   pre-step state, integrator Euler: (M + δt·K_d)·Δv = δt·(f + Jᵀλ) on both engines, the
+#   same equation as the legacy step with contacts off — and hard friction (elliptic cones,
+#   large μ and impratio, a stiff friction solref on every pair), calibrated against the ODE
+#   reference (benchmarks/contact_search.py, benchmarks/results/contact_search_cpu.jsonl).
+CONTACT_SETTINGS = {
+    "legacy": dict(pd_in_solve=False, cone="pyramidal", friction=None, impratio=1.0,
+                   solreffriction=None),
+    "calibrated": dict(pd_in_solve=True, cone="elliptic", friction=100.0, impratio=100.0,
+                       solreffriction=(0.0004, 1.0)),
+}
+
 
 def model_xml(self_collision: str = "all", *, damping_bank: bool = False) -> str:
     """The MJCF text of the robot for a contact model and actuation (§5, §6.2).
@@ -226,7 +244,29 @@ def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
         m.pair_dim[:] = 3
         m.pair_margin[:] = 0.0
         m.pair_gap[:] = 0.0
+    apply_contact_setting(m, cfg, CONTACT_SETTINGS[cfg.contact])
     return m
+
+
+def apply_contact_setting(m: mujoco.MjModel, cfg: HumanoidConfig, setting: dict) -> None:
+    """Apply one formulation of :data:`CONTACT_SETTINGS` (or a trial setting of the contact
+    search, same keys) to a model built by :func:`load_model` for ``cfg``; 'legacy' changes
+    nothing."""
+    if setting.get("pd_in_solve") and cfg.pd_integration == "implicit":
+        m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+        hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+        m.dof_armature[m.jnt_dofadr[hinge]] = cfg.physics_dt * cfg.kd
+        m.dof_damping[m.jnt_dofadr[hinge]] = 0.0
+    if setting.get("cone", "pyramidal") == "elliptic":
+        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    m.opt.impratio = setting.get("impratio", 1.0)
+    mu = setting.get("friction")
+    if mu is not None:
+        m.geom_friction[:, 0] = mu
+        if m.npair:
+            m.pair_friction[:, :2] = mu
+    if setting.get("solreffriction") is not None and m.npair:
+        m.pair_solreffriction[:] = setting["solreffriction"]
 
 
 def _id(m: mujoco.MjModel, obj, name: str) -> int:

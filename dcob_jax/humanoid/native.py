@@ -58,7 +58,9 @@ def native_xml(cfg: HumanoidConfig) -> str:
 def native_model(cfg: HumanoidConfig) -> mujoco.MjModel:
     """The C model of ``cfg`` in the shared formulation (see the module docstring).
 
-    Implicit PD (``paper``): integrator ``Euler``, hinge damping K_d, actuators Vk = +K_d·q̇.
+    Implicit PD (``paper``), contact 'legacy': integrator ``Euler``, hinge damping K_d,
+    actuators Vk = +K_d·q̇. Contact 'calibrated' (``model.CONTACT_SETTINGS``): the same plus
+    hinge armature δt·K_d (seen by the constraint solve) and Euler's damping step disabled.
     Explicit PD (``skyai``): the MJX model's own settings. Warm start and auto-reset disabled.
     """
     implicit = cfg.pd_integration == "implicit"
@@ -67,6 +69,12 @@ def native_model(cfg: HumanoidConfig) -> mujoco.MjModel:
         m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
         hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
         m.dof_damping[m.jnt_dofadr[hinge]] = cfg.kd
+        if hm.CONTACT_SETTINGS[cfg.contact]["pd_in_solve"]:
+            # the armature δt·K_d of load_model carries the implicit damping into the
+            # constraint solve; Euler's own damping step is switched off, and the explicit
+            # −K_d·q̇ of the joint damping cancels the bank's +K_d·q̇ (bit for bit the legacy
+            # step where no contact is active)
+            m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     # warm start off: the FULLPHYSICS vector is then the whole state (exact chunks and resume);
     # auto-reset off: a blow-up stays a blow-up (NaN or runaway), as on MJX, so the task's
     # divergence test sees it instead of a silent restart at the standing pose
