@@ -169,11 +169,15 @@ def compare(ode, ours) -> dict:
     """The row's aggregates of one engine against ODE (lists of per-sequence summaries)."""
     from benchmarks.ode import metrics
     agree = [o["fell"] == s["fell"] for o, s in zip(ode, ours)]
+    # the same outcome and, for a fall, the same way (forward / backward: the torso's x travel)
+    same_way = [a_ and (not o["fell"] or np.sign(o["torso_dx_mm"]) == np.sign(s["torso_dx_mm"]))
+                for a_, o, s in zip(agree, ode, ours)]
     dt_ms = [abs(o["fall_time_s"] - s["fall_time_s"]) * 1e3 for o, s in zip(ode, ours)
              if o["fell"] and s["fell"]]
     rms = [metrics.torso_rms_mm(s, o) for o, s in zip(ode, ours)]
     return dict(
         n=len(ours), outcome_agreement=float(np.mean(agree)), outcomes_agree=int(sum(agree)),
+        direction_agreement=float(np.mean(same_way)),
         falls=int(sum(s["fell"] for s in ours)),
         fall_time_diff_ms_median=float(np.median(dt_ms)) if dt_ms else None,
         torso_rms_mm=float(np.mean(rms)), torso_rms_mm_max=float(np.max(rms)),
@@ -193,11 +197,11 @@ def main(argv=None) -> int:
     ok, why = reference.available()
     if not ok:
         _fail(f"the ODE reference is not available here: {why}")
-    from dcob_jax.humanoid import native
+    from benchmarks.ode import mujoco_run
     cfg = our_config(a.preset, a.contact, a.long_run)
     ode_kw = dict(kp=cfg.kp, kd=cfg.kd, torque_limit=cfg.torque_limit, pd=a.ode_pd)
     seqs = sequences(a, cfg)
-    m = native.native_model(cfg)
+    m = mujoco_run.sensor_model(cfg)
     results = {e: [] for e in a.engine_list}
     walls = {e: 0.0 for e in a.engine_list}
     for name, tg, st in seqs:

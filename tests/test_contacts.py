@@ -77,7 +77,7 @@ def test_calibrated_equals_legacy_bitwise_without_contacts():
 
 def test_calibrated_holds_the_feet_where_legacy_slides():
     """A fall from standing (the defect of issue 26): legacy's feet slide on landing, the
-    calibrated contacts keep the contact points within 0.5 mm per 2 s (ODE: ~0.1 mm)."""
+    calibrated contacts keep the sole corners within 2 mm per 2 s (the issue's target)."""
     from benchmarks.ode import commands, metrics, mujoco_run
 
     tg, st = commands.random_grid3(1, 1.0)
@@ -85,7 +85,7 @@ def test_calibrated_holds_the_feet_where_legacy_slides():
     for c in ("legacy", "calibrated"):
         cfg = humanoid_config("crawl", "paper", contact=c)
         slip[c] = metrics.summarise(mujoco_run.run(cfg, tg), st, 25)["foot_slip_mm"]
-    assert slip["legacy"] > 5.0 and slip["calibrated"] < 0.5
+    assert slip["legacy"] > 5.0 and slip["calibrated"] < min(2.0, slip["legacy"] / 4)
 
 
 def test_bad_contact_settings_name_the_field():

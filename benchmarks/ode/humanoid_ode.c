@@ -36,12 +36,15 @@
 #define HODE_QD 30     /* joint rates (17) */
 #define HODE_TAU 47    /* joint torques applied in the step (17) */
 #define HODE_FLOOR 64  /* raw floor-contact flag of L0..L17 in the step's collision (18) */
-#define HODE_SLIP 82   /* tangential travel of the L/R foot's floor contact points in the step (2) */
-#define HODE_NFOOT 84  /* number of floor contact points of the L/R foot (2) */
+#define HODE_SLIP 82   /* horizontal travel in the step of the L/R foot's sole corners at or below
+                          z = 1e-6 before it, mean over those corners (2) */
+#define HODE_NFOOT 84  /* number of those corners of the L/R foot (2) */
 #define HODE_HEAD 86   /* head COM z and its z velocity (2), post-step */
 #define HODE_NCON 88   /* contacts in the step: floor, robot-robot (2) */
 #define HODE_FEET 90   /* foot COMs x, y of L12 then L17 (4), post-step */
-#define HODE_NOUT 94
+#define HODE_SLIPC 94  /* as HODE_SLIP for the step's ODE floor contact points of the foot (2) */
+#define HODE_NCFOOT 96 /* number of those contact points (2) */
+#define HODE_NOUT 98
 
 /* parameters (double array) */
 enum { P_KP, P_KD, P_TLIM, P_DT, P_PD_IMPLICIT, P_WORLD_CFM, P_WORLD_ERP, P_SOFT_CFM,
@@ -302,8 +305,21 @@ int hode_run(const double *p, int nticks, int substeps, const double *targets, d
         double sum = 0;
         for (int i = 0; i < s->nfoot[f]; i++)
           sum += travel_xy(s->foot_pt[f][i], fx0[f], fR0[f], s->body[f ? 17 : 12]);
-        o[HODE_SLIP + f] = s->nfoot[f] ? sum / s->nfoot[f] : 0.0;
-        o[HODE_NFOOT + f] = s->nfoot[f];
+        o[HODE_SLIPC + f] = s->nfoot[f] ? sum / s->nfoot[f] : 0.0;
+        o[HODE_NCFOOT + f] = s->nfoot[f];
+        /* the sole box's corners (half extents 0.05, 0.0305, 0.01426) below the floor */
+        int nc = 0;
+        double csum = 0;
+        for (int c = 0; c < 8; c++) {
+          double loc[3] = {c & 1 ? 0.05 : -0.05, c & 2 ? 0.0305 : -0.0305,
+                           c & 4 ? 0.01426 : -0.01426}, w[3];
+          for (int i = 0; i < 3; i++)
+            w[i] = fx0[f][i] + fR0[f][i * 4 + 0] * loc[0] + fR0[f][i * 4 + 1] * loc[1]
+                   + fR0[f][i * 4 + 2] * loc[2];
+          if (w[2] <= 1e-6) { csum += travel_xy(w, fx0[f], fR0[f], s->body[f ? 17 : 12]); nc++; }
+        }
+        o[HODE_SLIP + f] = nc ? csum / nc : 0.0;
+        o[HODE_NFOOT + f] = nc;
         const dReal *fp = dBodyGetPosition(s->body[f ? 17 : 12]);
         o[HODE_FEET + 2 * f] = fp[0]; o[HODE_FEET + 2 * f + 1] = fp[1];
       }

@@ -27,8 +27,8 @@ NUM_LINKS = 18
 # offsets of the per-step record (the HODE_* defines of humanoid_ode.c)
 LAYOUT = dict(pos=(0, 3), quat=(3, 4), vel=(7, 3), omega=(10, 3), q=(13, 17), qd=(30, 17),
               tau=(47, 17), floor=(64, 18), slip=(82, 2), nfoot=(84, 2), head=(86, 2),
-              ncon=(88, 2), feet=(90, 4))
-NOUT = 94
+              ncon=(88, 2), feet=(90, 4), slip_contacts=(94, 2), nfoot_contacts=(96, 2))
+NOUT = 98
 
 # the original's ODE settings (spec §6.1); gains of the paper preset (§5.1)
 DEFAULTS = dict(kp=5.0, kd=1.6, torque_limit=2.06, dt=0.0002, pd="implicit", world_cfm=1e-5,
@@ -135,9 +135,10 @@ def run(targets, *, substeps: int = 25, **kw) -> dict:
     ``dt``). Keyword arguments: :data:`DEFAULTS` (gains, ``pd`` 'implicit' | 'explicit', the
     world and contact settings). Returns per physics step (after it): pos, quat, vel, omega of
     the torso; q, qd, tau of J0…J16; floor (18 raw floor-contact flags of the step's collision);
-    slip (L, R foot contact-point travel in the step, m); nfoot; head (z, ż); ncon (floor,
-    self); feet (x, y of L12 and L17); plus steps (the number run: fewer than T·substeps if the
-    world blew up) and dt.
+    slip (L, R foot: mean horizontal travel in the step of the sole-box corners at or below
+    z = 1 µm before it, m) and nfoot (their number); slip_contacts, nfoot_contacts (the same for
+    ODE's own contact points); head (z, ż); ncon (floor, self); feet (x, y of L12 and L17);
+    plus steps (the number run: fewer than T·substeps if the world blew up) and dt.
     """
     lib = load()
     tg = np.ascontiguousarray(targets, np.float64)

@@ -252,21 +252,26 @@ def apply_contact_setting(m: mujoco.MjModel, cfg: HumanoidConfig, setting: dict)
     """Apply one formulation of :data:`CONTACT_SETTINGS` (or a trial setting of the contact
     search, same keys) to a model built by :func:`load_model` for ``cfg``; 'legacy' changes
     nothing."""
-    if setting.get("pd_in_solve") and cfg.pd_integration == "implicit":
+    if setting["pd_in_solve"] and cfg.pd_integration == "implicit":
         m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
         hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
         m.dof_armature[m.jnt_dofadr[hinge]] = cfg.physics_dt * cfg.kd
         m.dof_damping[m.jnt_dofadr[hinge]] = 0.0
-    if setting.get("cone", "pyramidal") == "elliptic":
-        m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    m.opt.impratio = setting.get("impratio", 1.0)
-    mu = setting.get("friction")
-    if mu is not None:
-        m.geom_friction[:, 0] = mu
+    set_contact_params(m, setting)
+
+
+def set_contact_params(m: mujoco.MjModel, setting: dict) -> None:
+    """The contact part of a setting of :data:`CONTACT_SETTINGS`: cone, impratio, sliding
+    friction (None: leave the model's), the pairs' friction solref (None: MuJoCo's default)."""
+    m.opt.cone = (mujoco.mjtCone.mjCONE_ELLIPTIC if setting["cone"] == "elliptic"
+                  else mujoco.mjtCone.mjCONE_PYRAMIDAL)
+    m.opt.impratio = setting["impratio"]
+    if setting["friction"] is not None:  # None: cfg.friction (load_model)
+        m.geom_friction[:, 0] = setting["friction"]
         if m.npair:
-            m.pair_friction[:, :2] = mu
-    if setting.get("solreffriction") is not None and m.npair:
-        m.pair_solreffriction[:] = setting["solreffriction"]
+            m.pair_friction[:, :2] = setting["friction"]
+    if m.npair:  # (0, 0): MuJoCo's "friction rows use the pair's solref"
+        m.pair_solreffriction[:] = setting["solreffriction"] or (0.0, 0.0)
 
 
 def _id(m: mujoco.MjModel, obj, name: str) -> int:

@@ -44,18 +44,20 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 DISTANCE_CUTOFF = 0.05  # m; the distance sensors report min(distance, cutoff)
 
 
-def native_xml(cfg: HumanoidConfig) -> str:
+def native_xml(cfg: HumanoidConfig, extra_sensors: tuple[str, ...] = ()) -> str:
     """The C model's MJCF: :func:`model.model_xml` with the damping bank (implicit PD only) and
-    the sensors of the tick: floor distance of L0, L1, L12, L17; the 17 PD forces."""
+    the sensors of the tick: floor distance of L0, L1, L12, L17; the 17 PD forces; then
+    ``extra_sensors`` (MJCF sensor elements, for validation tools; the tick ignores them)."""
     xml = hm.model_xml(cfg.self_collision, damping_bank=cfg.pd_integration == "implicit")
     dist = [f'    <distance name="floor_{hm.BODY_NAMES[b]}" body1="{hm.BODY_NAMES[b]}" '
             f'geom2="{hm.FLOOR_GEOM}" cutoff="{DISTANCE_CUTOFF}"/>' for b in hm.TOUCH_LINKS]
     frc = [f'    <actuatorfrc name="u_{a}" actuator="{a}"/>' for a in hm.ACTUATOR_NAMES]
-    sensors = "\n".join(["  <sensor>", *dist, *frc, "  </sensor>"])
+    extra = [f"    {e}" for e in extra_sensors]
+    sensors = "\n".join(["  <sensor>", *dist, *frc, *extra, "  </sensor>"])
     return xml.replace("</mujoco>", sensors + "\n</mujoco>")
 
 
-def native_model(cfg: HumanoidConfig) -> mujoco.MjModel:
+def native_model(cfg: HumanoidConfig, extra_sensors: tuple[str, ...] = ()) -> mujoco.MjModel:
     """The C model of ``cfg`` in the shared formulation (see the module docstring).
 
     Implicit PD (``paper``), contact 'legacy': integrator ``Euler``, hinge damping K_d,
@@ -64,7 +66,7 @@ def native_model(cfg: HumanoidConfig) -> mujoco.MjModel:
     Explicit PD (``skyai``): the MJX model's own settings. Warm start and auto-reset disabled.
     """
     implicit = cfg.pd_integration == "implicit"
-    m = hm.load_model(cfg, xml=native_xml(cfg), damping_bank=implicit)
+    m = hm.load_model(cfg, xml=native_xml(cfg, extra_sensors), damping_bank=implicit)
     if implicit:
         m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
         hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
