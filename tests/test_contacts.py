@@ -93,5 +93,22 @@ def test_bad_contact_settings_name_the_field():
         humanoid_config("crawl", "paper", contact="soft")
     with pytest.raises(ValueError, match="^friction"):
         humanoid_config("crawl", "paper", contact="calibrated", friction=5.0)
-    with pytest.raises(ValueError, match="^self_collision"):
-        humanoid_config("crawl", "paper", contact="calibrated", self_collision="all")
+
+
+def test_calibrated_all_pairs_are_explicit_and_the_same_contacts():
+    """self_collision='all' under the calibrated contacts: the 136 self pairs and 18 floor pairs
+    as an explicit list (per-pair friction solref), the same pairs MuJoCo's filter collides."""
+    pairs = hm.all_pairs()
+    assert len(pairs) == 136 and len(set(pairs)) == 136
+    m_all = hm.load_model(humanoid_config("crawl", "paper", self_collision="all"))
+    m_cal = hm.load_model(humanoid_config("crawl", "paper", self_collision="all",
+                                          contact="calibrated"))
+    assert m_all.npair == 0 and m_cal.npair == 154
+    # the dynamic filter's candidate pairs (MJX's slot list) are exactly these geom pairs
+    names = lambda m, g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)  # noqa: E731
+    from mujoco import mjx
+    slots = hm.contact_slot_geoms(mjx.put_model(m_all, impl="jax"))
+    dyn = {tuple(sorted((names(m_all, a), names(m_all, b)))) for a, b in slots}
+    exp = {tuple(sorted((names(m_cal, a), names(m_cal, b))))
+           for a, b in zip(m_cal.pair_geom1, m_cal.pair_geom2)}
+    assert dyn == exp

@@ -331,22 +331,27 @@ def test_native_vmap_equals_loop():
 
 
 @pytest.mark.mjx
-@pytest.mark.parametrize("task_name", ["crawl", "jump"])
-def test_native_agrees_with_mjx(task_name):
+@pytest.mark.parametrize("task_name,contact", [("crawl", "legacy"), ("jump", "legacy"),
+                                               ("crawl", "calibrated")])
+def test_native_agrees_with_mjx(task_name, contact):
     """40 ticks (0.2 s) of scripted commands (both command modes) from the standing pose, in float64: the 21-D state of both backends agrees per tick to
     10⁻⁹, the tick rewards to 10⁻¹⁰ and the touch flags and end events exactly (measured:
     1.2·10⁻¹² and 10⁻¹⁴). In float32 MJX's own rounding dominates (≈ 5·10⁻² in joint
     velocities after some ticks), which is why the comparison is made in float64."""
     with jax.enable_x64(True):
-        cfg = humanoid_config(task_name, "paper")
+        cfg = humanoid_config(task_name, "paper", contact=contact)
         nat = env.make_task(cfg, backend="native", threads=1)
         mj = env.make_task(cfg)
         x_n, r_n, term_n, div_n, touch_n = _rollout(nat, nat.reset(None))
         x_m, r_m, term_m, div_m, touch_m = _rollout(mj, mj.reset(None))
     assert x_n.dtype == x_m.dtype == np.float64
-    np.testing.assert_allclose(x_n, x_m, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(r_n, r_m, rtol=0, atol=1e-10)
-    assert abs(r_n.sum() - r_m.sum()) < 1e-9
+    # the calibrated contacts' elliptic cones: MJX-JAX's and C MuJoCo's Newton solves agree to
+    # ≈ 1.6·10⁻⁸ in the state (measured; the same at 30 iterations, and without the pairs'
+    # friction solref), the pyramidal legacy model's to ≈ 10⁻¹²
+    tol = 1e-9 if contact == "legacy" else 1e-7
+    np.testing.assert_allclose(x_n, x_m, rtol=0, atol=tol)
+    np.testing.assert_allclose(r_n, r_m, rtol=0, atol=tol / 10)
+    assert abs(r_n.sum() - r_m.sum()) < tol
     np.testing.assert_array_equal(touch_n, touch_m)
     np.testing.assert_array_equal(term_n, term_m)
     assert not div_n.any() and not div_m.any()

@@ -17,13 +17,17 @@ TOUCH_ON = 0.1
 CONTROLLED = (1, 3, 8, 9, 10)
 
 
-def contact_filter(raw: np.ndarray, a: float = FILTER_A) -> np.ndarray:
+def contact_filter(raw: np.ndarray, dt: float = 0.0002) -> np.ndarray:
     """The §7 filter of every column of raw (steps, bodies) of 0/1 flags: output v2 per step,
-    initialised at step 0 by 1000 updates with that step's flag."""
+    initialised at step 0 by 2/(f·δt) updates (1000 at 0.2 ms) with that step's flag; the
+    coefficient and the initialisation follow δt as the task's (dcob_jax.humanoid.rewards)."""
+    from dcob_jax.humanoid import rewards
+
+    a = rewards.contact_filter_coefficient(dt)
     raw = np.asarray(raw, np.float64)
     n, b = raw.shape
     v1, v2 = np.zeros(b), np.zeros(b)
-    for _ in range(1000):
+    for _ in range(rewards.contact_filter_init_steps(dt)):
         e = raw[0] - v2 - v1 * INV_Q
         v1 = v1 + a * e
         v2 = v2 + a * v1
@@ -39,8 +43,11 @@ def contact_filter(raw: np.ndarray, a: float = FILTER_A) -> np.ndarray:
 
 def crawl_return(rec: dict, action_starts_ticks, substeps: int, fallen: np.ndarray,
                  lateral: str = "position", step_cost: str = "paper") -> float:
-    """The crawl return over the record (§10.3): per step 0.01·ċ0x − 0.1·c0y² (or ċ0y²) − the
-    step cost − 4 at the first fallen step of each action."""
+    """The crawl return over the record (§10.3): per step w·(0.01·ċ0x − 0.1·c0y² (or ċ0y²)) −
+    the step cost − 4 at the first fallen step of each action, with the task's w = δt/0.2 ms
+    (dcob_jax.humanoid.rewards.crawl_step_weight), so returns compare across physics steps."""
+    from dcob_jax.humanoid import rewards
+
     dt = rec["dt"]
     vx, y, vy = rec["vel"][:, 0], rec["pos"][:, 1], rec["vel"][:, 1]
     lat = 0.1 * (y ** 2 if lateral == "position" else vy ** 2)
@@ -48,7 +55,7 @@ def crawl_return(rec: dict, action_starts_ticks, substeps: int, fallen: np.ndarr
         cost = 0.1 * np.linalg.norm(rec["tau"][:, list(CONTROLLED)], axis=1) * dt
     else:
         cost = 0.1 * np.linalg.norm(rec["tau"], axis=1) * dt * dt
-    r = 0.01 * vx - lat - cost
+    r = rewards.crawl_step_weight(dt) * (0.01 * vx - lat) - cost
     n = len(r)
     starts = [int(s) * substeps for s in action_starts_ticks if int(s) * substeps < n] + [n]
     penalty = 0.0
@@ -65,7 +72,7 @@ def summarise(rec: dict, action_starts_ticks, substeps: int, *, lateral="positio
     short by a blow-up: the record only holds the steps run)."""
     n = rec["steps"]
     dt = rec["dt"]
-    filt = contact_filter(rec["floor"])
+    filt = contact_filter(rec["floor"], dt)
     fallen = (filt[:, 0] > TOUCH_ON) | (filt[:, 1] > TOUCH_ON)
     fall_step = int(np.argmax(fallen)) if fallen.any() else None
     nfoot = rec["nfoot"]

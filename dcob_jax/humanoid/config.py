@@ -55,7 +55,8 @@ class HumanoidConfig:
     # the contact formulation (issue 26), a name of model.CONTACT_SETTINGS: 'legacy' (the model
     # every committed figure was learned on, bit for bit; also what a saved config without this
     # field means) | 'calibrated' (the implicit PD inside the constraint solve via hinge armature
-    # δt·K_d, and hard friction, calibrated against the ODE reference)
+    # δt·K_d, and hard friction: elliptic cones, μ 1000, impratio 1000, pair friction solref
+    # (0.4 ms, 1); calibrated against the ODE reference, benchmarks/contact_search.py)
     contact: str = "legacy"
 
     def __post_init__(self) -> None:
@@ -89,9 +90,6 @@ class HumanoidConfig:
         if self.contact != "legacy" and self.friction != 2.0:
             raise ValueError(f"friction: {self.friction!r} applies to contact='legacy' only; "
                              f"contact={self.contact!r} fixes its own friction")
-        if self.contact != "legacy" and self.self_collision == "all":
-            raise ValueError(f"self_collision: 'all' has no explicit contact pairs, which "
-                             f"contact={self.contact!r} needs (its friction solref); use 'pairs'")
 
     @property
     def tick_s(self) -> float:

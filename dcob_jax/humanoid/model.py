@@ -159,29 +159,48 @@ SOLIMP_DEFAULT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp (spec �
 CONTACT_SETTINGS = {
     "legacy": dict(pd_in_solve=False, cone="pyramidal", friction=None, impratio=1.0,
                    solreffriction=None),
-    "calibrated": dict(pd_in_solve=True, cone="elliptic", friction=100.0, impratio=100.0,
+    "calibrated": dict(pd_in_solve=True, cone="elliptic", friction=1000.0, impratio=1000.0,
                        solreffriction=(0.0004, 1.0)),
 }
 
 
-def model_xml(self_collision: str = "all", *, damping_bank: bool = False) -> str:
+def all_pairs() -> list[tuple[str, str]]:
+    """Every pair of robot geoms whose bodies are not parent and child (MuJoCo's default filter
+    and ODE's "connected by a joint" rule): the 136 self pairs of ``self_collision='all'``."""
+    m = mujoco.MjModel.from_xml_string(XML_PATH.read_text())
+    ids = [_id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in GEOM_NAMES]
+    out = []
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            ba, bb = m.geom_bodyid[a], m.geom_bodyid[b]
+            if m.body_parentid[ba] != bb and m.body_parentid[bb] != ba:
+                out.append((GEOM_NAMES[ids.index(a)], GEOM_NAMES[ids.index(b)]))
+    return out
+
+
+def model_xml(self_collision: str = "all", *, damping_bank: bool = False,
+              explicit_pairs: bool = False) -> str:
     """The MJCF text of the robot for a contact model and actuation (§5, §6.2).
 
     self_collision: 'all' — the shipped XML, every non-adjacent pair collides (MuJoCo's dynamic
     contype/conaffinity pairs, the spec's model); 'pairs' — dynamic collision off, an explicit
     ``<contact><pair>`` list of every robot geom against the floor plus :data:`SELF_PAIRS`;
-    'none' — the floor pairs only. damping_bank adds, per joint, a general actuator ``Vk_*``
+    'none' — the floor pairs only. explicit_pairs: 'all' as an explicit pair list too
+    (:func:`all_pairs`; the same contacts, with per-pair parameters such as the friction solref
+    of the calibrated contacts). damping_bank adds, per joint, a general actuator ``Vk_*``
     whose force is +K_d·q̇ (its gains are set by :func:`load_model`): with joint damping K_d it
     makes C MuJoCo integrate the paper PD as MJX-JAX does (:func:`dcob_jax.humanoid.native`).
     """
     if self_collision not in SELF_COLLISION:
         raise ValueError(f"self_collision: {self_collision!r}; allowed are {SELF_COLLISION}")
     xml = XML_PATH.read_text()
-    if self_collision != "all":
+    if self_collision != "all" or explicit_pairs:
         robot = [g for g in GEOM_NAMES]
         pairs = [(FLOOR_GEOM, g) for g in robot]
         if self_collision == "pairs":
             pairs += list(SELF_PAIRS)
+        elif self_collision == "all":
+            pairs += all_pairs()
         lines = "\n".join(f'    <pair geom1="{a}" geom2="{b}"/>' for a, b in pairs)
         xml = xml.replace('contype="1" conaffinity="1"', 'contype="0" conaffinity="0"')
         xml = xml.replace("  <actuator>", f"  <contact>\n{lines}\n  </contact>\n\n  <actuator>")
@@ -205,7 +224,8 @@ def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
     xml replaces the text of :func:`model_xml` (the native model adds sensors to it).
     """
     if xml is None:
-        xml = model_xml(cfg.self_collision, damping_bank=damping_bank)
+        xml = model_xml(cfg.self_collision, damping_bank=damping_bank,
+                        explicit_pairs=cfg.contact != "legacy")
     m = mujoco.MjModel.from_xml_string(xml)
     m.opt.timestep = cfg.physics_dt
     m.opt.gravity[:] = (0.0, 0.0, -9.8)

@@ -48,7 +48,8 @@ def native_xml(cfg: HumanoidConfig, extra_sensors: tuple[str, ...] = ()) -> str:
     """The C model's MJCF: :func:`model.model_xml` with the damping bank (implicit PD only) and
     the sensors of the tick: floor distance of L0, L1, L12, L17; the 17 PD forces; then
     ``extra_sensors`` (MJCF sensor elements, for validation tools; the tick ignores them)."""
-    xml = hm.model_xml(cfg.self_collision, damping_bank=cfg.pd_integration == "implicit")
+    xml = hm.model_xml(cfg.self_collision, damping_bank=cfg.pd_integration == "implicit",
+                       explicit_pairs=cfg.contact != "legacy")
     dist = [f'    <distance name="floor_{hm.BODY_NAMES[b]}" body1="{hm.BODY_NAMES[b]}" '
             f'geom2="{hm.FLOOR_GEOM}" cutoff="{DISTANCE_CUTOFF}"/>' for b in hm.TOUCH_LINKS]
     frc = [f'    <actuatorfrc name="u_{a}" actuator="{a}"/>' for a in hm.ACTUATOR_NAMES]
