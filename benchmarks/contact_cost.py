@@ -66,6 +66,7 @@ def main(argv=None) -> int:
                   self_collision=cfg.self_collision, simulated_s_per_world=a.seconds,
                   wall_s=round(wall, 3), walls=[round(w, 3) for w in walls],
                   simulated_s_per_s=a.batch * a.seconds / wall,
+                  simulated_s_per_s_best=a.batch * a.seconds / min(walls),
                   physics_steps_per_s=a.batch * ticks * cfg.substeps / wall,
                   workload="random GRID3 commands from standing, one sequence per world"), a.out)
     return 0

@@ -6,7 +6,7 @@ return; one JSON line per engine and sequence set appended to
 ``benchmarks/results/ode_crosscheck_cpu.jsonl``::
 
     python -m benchmarks.ode_crosscheck                       # 20 GRID3 + 20 DCOB random, 2 s
-    python -m benchmarks.ode_crosscheck --contact calibrated --long-run
+    python -m benchmarks.ode_crosscheck --contact legacy --long-run
     python -m benchmarks.ode_crosscheck --sequences fig7 --theta docs/fig6/crawl_theta.npz \\
         --seed 7 --set DCOB
 
@@ -45,9 +45,13 @@ def _parser():
     p.add_argument("--seed", type=int, help="the learner's seed in --theta (default 7)")
     p.add_argument("--set", default="DCOB", help="the learner's action set in --theta")
     p.add_argument("--preset", default="paper", help="paper | skyai")
-    p.add_argument("--contact", default="legacy", help="legacy | calibrated (our model)")
+    p.add_argument("--contact", default=None,
+                   help="legacy | calibrated (our model; default: the preset's, i.e. the model "
+                        "new runs use)")
     p.add_argument("--long-run", action="store_true", help="our model at the LONG_RUN settings")
-    p.add_argument("--tag", default="default", help="a name for this row (default: default)")
+    p.add_argument("--tag", default=None,
+                   help="a name for this row (default: 'default' for the preset's own contact "
+                        "setting, else the --contact name)")
     p.add_argument("--ode-pd", default=None,
                    help="implicit | explicit (default: implicit for paper, explicit for skyai)")
     p.add_argument("--out", default=RESULTS, help="results file (appended, never overwritten)")
@@ -77,7 +81,7 @@ def validate(a):
     if a.preset not in ("paper", "skyai"):
         _fail(f"--preset: {a.preset!r}; choose paper or skyai")
     from dcob_jax.humanoid.config import CONTACT_NAMES
-    if a.contact not in CONTACT_NAMES:
+    if a.contact is not None and a.contact not in CONTACT_NAMES:
         _fail(f"--contact: {a.contact!r}; choose from {', '.join(CONTACT_NAMES)}")
     if a.ode_pd is None:
         a.ode_pd = "implicit" if a.preset == "paper" else "explicit"
@@ -93,9 +97,12 @@ def validate(a):
 
 
 def our_config(preset, contact, long_run, **extra):
+    """The crawl configuration of our model (contact None: the preset's own setting)."""
     from dcob_jax.presets import LONG_RUN, humanoid_config
     kw = dict(LONG_RUN) if long_run else {}
-    return humanoid_config("crawl", preset, contact=contact, **kw, **extra)
+    if contact is not None:
+        kw["contact"] = contact
+    return humanoid_config("crawl", preset, **kw, **extra)
 
 
 def _cache_path(kind, payload: bytes):
@@ -221,7 +228,8 @@ def main(argv=None) -> int:
                            f"{s['foot_slip_mm']:6.2f}mm feet {s['feet_travel_mm']:6.1f}mm ret "
                            f"{s['ret']:+7.3f} links {s['links_touching']}{rms}")
             print(" | ".join(row), file=sys.stderr, flush=True)
-    base = dict(benchmark="ode_crosscheck", contact=a.contact, tag=a.tag, sequences=a.sequences,
+    tag = a.tag or ("default" if a.contact is None else a.contact)
+    base = dict(benchmark="ode_crosscheck", contact=cfg.contact, tag=tag, sequences=a.sequences,
                 preset=a.preset, long_run=bool(a.long_run), physics_dt=cfg.physics_dt,
                 solver_iterations=cfg.solver_iterations, ls_iterations=cfg.ls_iterations,
                 self_collision=cfg.self_collision, ode_pd=a.ode_pd, count=len(seqs),
