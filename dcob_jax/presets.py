@@ -83,9 +83,13 @@ _HUMANOID_LEARNER = {
 }
 
 _HUMANOID_PRESETS = {
+    # contact 'calibrated' (issue 26): the contacts calibrated against the ODE reference, the
+    # default for new runs; 'legacy' is the model of the committed Figs. 6–9 (and what a saved
+    # configuration without the field means)
     "paper": dict(torque_limit=2.06, kp=5.0, kd=1.6, pd_integration="implicit", step_cost="paper",
                   crawl_lateral="position", stationary_test="abs_all", jump_time_limit_s=5.0,
-                  reference_offset=1, grid_reference="fixed", grid_uncontrolled="hold_zero"),
+                  reference_offset=1, grid_reference="fixed", grid_uncontrolled="hold_zero",
+                  contact="calibrated"),
     "skyai": dict(torque_limit=1.029, kp=2.5, kd=0.08, pd_integration="explicit",
                   step_cost="skyai", crawl_lateral="velocity", stationary_test="signed_max",
                   jump_time_limit_s=20.0, reference_offset=0, grid_reference="per_tick",

@@ -3,8 +3,6 @@ every committed figure, unchanged; 'calibrated' carries the PD's implicit dampin
 constraint solve (hinge armature δt·K_d) and is bit for bit the legacy step where no contact is
 active."""
 
-import dataclasses
-
 import mujoco
 import numpy as np
 import pytest
@@ -29,18 +27,18 @@ def _rollout(m, ticks=60, seed=0):
     return np.array(out)
 
 
-def test_default_is_legacy_and_old_configs_read_as_legacy():
+def test_new_runs_are_calibrated_and_old_configs_read_as_legacy():
     cfg = humanoid_config("crawl", "paper")
-    assert cfg.contact == "legacy"
+    assert cfg.contact == "calibrated"  # the default for new runs
+    assert humanoid_config("crawl", "skyai").contact == "legacy"  # not calibrated for skyai yet
     d = to_dict(cfg)
     d.pop("contact")  # a result file written before the field existed
     assert config_from_dict(d).contact == "legacy"
-    assert config_from_dict(to_dict(dataclasses.replace(cfg, contact="calibrated"))).contact \
-        == "calibrated"
+    assert config_from_dict(to_dict(cfg)).contact == "calibrated"
 
 
 def test_legacy_model_is_todays_model():
-    m = native.native_model(humanoid_config("crawl", "paper"))
+    m = native.native_model(humanoid_config("crawl", "paper", contact="legacy"))
     assert m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and m.opt.impratio == 1.0
     assert not m.dof_armature.any()
     assert not m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
@@ -100,7 +98,8 @@ def test_calibrated_all_pairs_are_explicit_and_the_same_contacts():
     as an explicit list (per-pair friction solref), the same pairs MuJoCo's filter collides."""
     pairs = hm.all_pairs()
     assert len(pairs) == 136 and len(set(pairs)) == 136
-    m_all = hm.load_model(humanoid_config("crawl", "paper", self_collision="all"))
+    m_all = hm.load_model(humanoid_config("crawl", "paper", self_collision="all",
+                                          contact="legacy"))
     m_cal = hm.load_model(humanoid_config("crawl", "paper", self_collision="all",
                                           contact="calibrated"))
     assert m_all.npair == 0 and m_cal.npair == 154

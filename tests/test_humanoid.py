@@ -67,7 +67,7 @@ LINK_COMS = [
 @pytest.fixture(scope="module")
 def mj_paper():
     """The C model under the paper preset (kinematics checks only)."""
-    return hm.load_model(humanoid_config("crawl", "paper"))
+    return hm.load_model(humanoid_config("crawl", "paper", contact="legacy"))
 
 
 def _kin(m, joint_angles=None):
@@ -87,17 +87,17 @@ def _body(m, link):
 
 @pytest.fixture(scope="module")
 def phys_paper():
-    return hm.make_physics(humanoid_config("jump", "paper"))
+    return hm.make_physics(humanoid_config("jump", "paper", contact="legacy"))
 
 
 @pytest.fixture(scope="module")
 def jump_paper(phys_paper):
-    return env.make_task(humanoid_config("jump", "paper"), phys_paper)
+    return env.make_task(humanoid_config("jump", "paper", contact="legacy"), phys_paper)
 
 
 @pytest.fixture(scope="module")
 def crawl_paper(phys_paper):
-    return env.make_task(humanoid_config("crawl", "paper"), phys_paper)
+    return env.make_task(humanoid_config("crawl", "paper", contact="legacy"), phys_paper)
 
 
 @pytest.fixture(scope="module")
@@ -242,7 +242,7 @@ def test_sign_conventions(mj_paper, joint, angle, link, com):
 ])
 def test_config_applied(preset, kp, kd, limit, integrator):
     m = hm.load_model(humanoid_config("jump", preset, friction=1.5, contact_timeconst=0.002,
-                                      solver_iterations=7, ls_iterations=5))
+                                      solver_iterations=7, ls_iterations=5, contact="legacy"))
     assert m.nu == 17 and m.nbody == 19 and m.njnt == 18
     np.testing.assert_allclose(m.actuator_gainprm[:, 0], kp)
     np.testing.assert_allclose(m.actuator_biasprm[:, :3], np.tile([0.0, -kp, -kd], (17, 1)))
@@ -266,7 +266,7 @@ def test_contact_slots(self_collision, slots):
     """154 candidate pairs / 229 slots with self-collision (§6.2); the explicit list, 18 floor
     pairs + 39 self pairs (102 slots); 18 floor pairs (40 slots) without. The floor slots of
     L0, L1, L12, L17 are resolved by geom pair."""
-    cfg = humanoid_config("crawl", "paper", self_collision=self_collision)
+    cfg = humanoid_config("crawl", "paper", self_collision=self_collision, contact="legacy")
     m = hm.load_model(cfg)
     mx = mjx.put_model(m, impl="jax")
     geoms = hm.contact_slot_geoms(mx)

@@ -53,7 +53,7 @@ def _c_neck_step(m, seconds=1.0):
 def test_neck_step_vector_on_c_model():
     """The C model reproduces the spec's MJX-JAX row of §14.3 (a regression test: it relies on
     Euler's implicit joint damping and explicit actuators, MuJoCo 4.0.1)."""
-    m = native.native_model(humanoid_config("crawl", "paper"))
+    m = native.native_model(humanoid_config("crawl", "paper", contact="legacy"))
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     q, u, speed = _c_neck_step(m)
     np.testing.assert_allclose(q[[999, 2499, 4999]], [0.134181, 0.356786, 0.469983], atol=2e-6)
@@ -65,7 +65,7 @@ def test_neck_step_vector_on_c_model():
 def test_plain_c_model_chatters():
     """The reason for the formulation: the spec's own C model (implicitfast, position
     actuators) chatters after the step (§14.3's 'do not use' row)."""
-    m = hm.load_model(humanoid_config("crawl", "paper"))  # implicitfast + position actuators
+    m = hm.load_model(humanoid_config("crawl", "paper", contact="legacy"))  # implicitfast + position actuators
     d = mujoco.MjData(m)
     signs = []
     for i in range(700):
@@ -108,7 +108,7 @@ def test_skyai_c_model_is_unchanged():
 
 
 def test_pairs_model():
-    cfg = humanoid_config("crawl", "paper", self_collision="pairs")
+    cfg = humanoid_config("crawl", "paper", self_collision="pairs", contact="legacy")
     m = hm.load_model(cfg)
     assert m.npair == 18 + len(hm.SELF_PAIRS)
     assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
@@ -117,7 +117,7 @@ def test_pairs_model():
     # the standing pose: 8 foot contacts with the same distances as the all-pairs model
     ds = []
     for sc in ("all", "pairs"):
-        mm = hm.load_model(humanoid_config("crawl", "paper", self_collision=sc))
+        mm = hm.load_model(humanoid_config("crawl", "paper", self_collision=sc, contact="legacy"))
         d = mujoco.MjData(mm)
         d.qpos[2] -= 1e-5
         mujoco.mj_forward(mm, d)
@@ -135,7 +135,7 @@ def test_pairs_and_all_trajectories_agree_on_c():
     targets = rng.uniform(-0.6, 0.6, (20, 5))
     out = []
     for sc in ("all", "pairs"):
-        m = native.native_model(humanoid_config("crawl", "paper", self_collision=sc))
+        m = native.native_model(humanoid_config("crawl", "paper", self_collision=sc, contact="legacy"))
         tick = native.Tick(m, 25, 1)
         bits = native.to_bits(native.initial_state(m))
         qs = []

@@ -17,6 +17,11 @@ C MuJoCo and the MJX Warp backend drop the velocity derivative of saturated actu
 (§5.2): every reference computation for the ``paper`` preset, CPU tests included, runs MJX with
 ``impl='jax'`` (on the CPU). ``'explicit'`` (``skyai``: 2.5, 0.08, 1.029 Nm) uses MuJoCo's
 ``Euler``, i.e. ODE's semi-implicit Euler with the explicit clipped PD torque.
+
+That is the ``contact='legacy'`` model. ``contact='calibrated'`` (the ``paper`` preset's default
+for new runs, :data:`CONTACT_SETTINGS`) moves the implicit damping into the constraint solve
+(hinge armature δt·K_d, integrator ``Euler``, on MJX and C MuJoCo alike) and uses hard friction,
+so the feet do not slide where the authors' ODE holds them (issue 26; benchmarks/ode).
 """
 
 from __future__ import annotations
