@@ -54,7 +54,7 @@ def _c_neck_step(m, seconds=1.0):
 def test_neck_step_vector_on_c_model():
     """The C model reproduces the spec's MJX-JAX row of §14.3 (a regression test: it relies on
     Euler's implicit joint damping and explicit actuators, MuJoCo 4.0.1)."""
-    m = native.native_model(humanoid_config("crawl", "paper"))
+    m = native.native_model(humanoid_config("crawl", "paper", contact="legacy"))
     assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     q, u, speed = _c_neck_step(m)
     np.testing.assert_allclose(q[[999, 2499, 4999]], [0.134181, 0.356786, 0.469983], atol=2e-6)
@@ -66,7 +66,7 @@ def test_neck_step_vector_on_c_model():
 def test_plain_c_model_chatters():
     """The reason for the formulation: the spec's own C model (implicitfast, position
     actuators) chatters after the step (§14.3's 'do not use' row)."""
-    m = hm.load_model(humanoid_config("crawl", "paper"))  # implicitfast + position actuators
+    m = hm.load_model(humanoid_config("crawl", "paper", contact="legacy"))  # implicitfast + position actuators
     d = mujoco.MjData(m)
     signs = []
     for i in range(700):
@@ -109,7 +109,7 @@ def test_skyai_c_model_is_unchanged():
 
 
 def test_pairs_model():
-    cfg = humanoid_config("crawl", "paper", self_collision="pairs")
+    cfg = humanoid_config("crawl", "paper", self_collision="pairs", contact="legacy")
     m = hm.load_model(cfg)
     assert m.npair == 18 + len(hm.SELF_PAIRS)
     assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)
@@ -118,7 +118,7 @@ def test_pairs_model():
     # the standing pose: 8 foot contacts with the same distances as the all-pairs model
     ds = []
     for sc in ("all", "pairs"):
-        mm = hm.load_model(humanoid_config("crawl", "paper", self_collision=sc))
+        mm = hm.load_model(humanoid_config("crawl", "paper", self_collision=sc, contact="legacy"))
         d = mujoco.MjData(mm)
         d.qpos[2] -= 1e-5
         mujoco.mj_forward(mm, d)
@@ -136,7 +136,7 @@ def test_pairs_and_all_trajectories_agree_on_c():
     targets = rng.uniform(-0.6, 0.6, (20, 5))
     out = []
     for sc in ("all", "pairs"):
-        m = native.native_model(humanoid_config("crawl", "paper", self_collision=sc))
+        m = native.native_model(humanoid_config("crawl", "paper", self_collision=sc, contact="legacy"))
         tick = native.Tick(m, 25, 1)
         bits = native.to_bits(native.initial_state(m))
         qs = []
@@ -333,22 +333,27 @@ def test_native_vmap_equals_loop():
 
 
 @pytest.mark.mjx
-@pytest.mark.parametrize("task_name", ["crawl", "jump"])
-def test_native_agrees_with_mjx(task_name):
+@pytest.mark.parametrize("task_name,contact", [("crawl", "legacy"), ("jump", "legacy"),
+                                               ("crawl", "calibrated")])
+def test_native_agrees_with_mjx(task_name, contact):
     """40 ticks (0.2 s) of scripted commands (both command modes) from the standing pose, in float64: the 21-D state of both backends agrees per tick to
     10⁻⁹, the tick rewards to 10⁻¹⁰ and the touch flags and end events exactly (measured:
     1.2·10⁻¹² and 10⁻¹⁴). In float32 MJX's own rounding dominates (≈ 5·10⁻² in joint
     velocities after some ticks), which is why the comparison is made in float64."""
     with jax.enable_x64(True):
-        cfg = humanoid_config(task_name, "paper")
+        cfg = humanoid_config(task_name, "paper", contact=contact)
         nat = env.make_task(cfg, backend="native", threads=1)
         mj = env.make_task(cfg)
         x_n, r_n, term_n, div_n, touch_n = _rollout(nat, nat.reset(None))
         x_m, r_m, term_m, div_m, touch_m = _rollout(mj, mj.reset(None))
     assert x_n.dtype == x_m.dtype == np.float64
-    np.testing.assert_allclose(x_n, x_m, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(r_n, r_m, rtol=0, atol=1e-10)
-    assert abs(r_n.sum() - r_m.sum()) < 1e-9
+    # the calibrated contacts' elliptic cones: MJX-JAX's and C MuJoCo's Newton solves agree to
+    # ≈ 1.6·10⁻⁸ in the state (measured; the same at 30 iterations, and without the pairs'
+    # friction solref), the pyramidal legacy model's to ≈ 10⁻¹²
+    tol = 1e-9 if contact == "legacy" else 1e-7
+    np.testing.assert_allclose(x_n, x_m, rtol=0, atol=tol)
+    np.testing.assert_allclose(r_n, r_m, rtol=0, atol=tol / 10)
+    assert abs(r_n.sum() - r_m.sum()) < tol
     np.testing.assert_array_equal(touch_n, touch_m)
     np.testing.assert_array_equal(term_n, term_m)
     assert not div_n.any() and not div_m.any()

@@ -17,6 +17,11 @@ C MuJoCo and the MJX Warp backend drop the velocity derivative of saturated actu
 (§5.2): every reference computation for the ``paper`` preset, CPU tests included, runs MJX with
 ``impl='jax'`` (on the CPU). ``'explicit'`` (``skyai``: 2.5, 0.08, 1.029 Nm) uses MuJoCo's
 ``Euler``, i.e. ODE's semi-implicit Euler with the explicit clipped PD torque.
+
+That is the ``contact='legacy'`` model. ``contact='calibrated'`` (the ``paper`` preset's default
+for new runs, :data:`CONTACT_SETTINGS`) moves the implicit damping into the constraint solve
+(hinge armature δt·K_d, integrator ``Euler``, on MJX and C MuJoCo alike) and uses hard friction,
+so the feet do not slide where the authors' ODE holds them (issue 26; benchmarks/ode).
 """
 
 from __future__ import annotations
@@ -145,25 +150,62 @@ SELF_PAIRS = (
 SELF_COLLISION = ("all", "pairs", "none")
 SOLIMP_DEFAULT = (0.9, 0.95, 0.001, 0.5, 2.0)  # MuJoCo's default solimp (spec §6.2)
 
+# The contact formulations of HumanoidConfig.contact (issue 26).
+# 'legacy': the model of every committed figure: pyramidal cones, friction cfg.friction, the
+#   implicit PD through the integrator (MJX: implicitfast; native: Euler's damping step, which
+#   MuJoCo applies AFTER the constraint solve, so the contact solve sees the bare mass matrix
+#   and the feet slide where the authors' ODE, whose PD sits inside its LCP, holds them).
+# 'calibrated': the PD's implicit damping inside the constraint solve — every hinge gets
+#   armature δt·K_d and no joint damping, the actuators apply the clamped PD force of the
+#   pre-step state, integrator Euler: (M + δt·K_d)·Δv = δt·(f + Jᵀλ) on both engines, the
+#   same equation as the legacy step with contacts off — and hard friction (elliptic cones,
+#   large μ and impratio, a stiff friction solref on every pair), calibrated against the ODE
+#   reference (benchmarks/contact_search.py, benchmarks/results/contact_search_cpu.jsonl).
+CONTACT_SETTINGS = {
+    "legacy": dict(pd_in_solve=False, cone="pyramidal", friction=None, impratio=1.0,
+                   solreffriction=None),
+    "calibrated": dict(pd_in_solve=True, cone="elliptic", friction=1000.0, impratio=1000.0,
+                       solreffriction=(0.0004, 1.0)),
+}
 
-def model_xml(self_collision: str = "all", *, damping_bank: bool = False) -> str:
+
+def all_pairs() -> list[tuple[str, str]]:
+    """Every pair of robot geoms whose bodies are not parent and child (MuJoCo's default filter
+    and ODE's "connected by a joint" rule): the 136 self pairs of ``self_collision='all'``."""
+    m = mujoco.MjModel.from_xml_string(XML_PATH.read_text())
+    ids = [_id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in GEOM_NAMES]
+    out = []
+    for i, a in enumerate(ids):
+        for b in ids[i + 1:]:
+            ba, bb = m.geom_bodyid[a], m.geom_bodyid[b]
+            if m.body_parentid[ba] != bb and m.body_parentid[bb] != ba:
+                out.append((GEOM_NAMES[ids.index(a)], GEOM_NAMES[ids.index(b)]))
+    return out
+
+
+def model_xml(self_collision: str = "all", *, damping_bank: bool = False,
+              explicit_pairs: bool = False) -> str:
     """The MJCF text of the robot for a contact model and actuation (§5, §6.2).
 
     self_collision: 'all' — the shipped XML, every non-adjacent pair collides (MuJoCo's dynamic
     contype/conaffinity pairs, the spec's model); 'pairs' — dynamic collision off, an explicit
     ``<contact><pair>`` list of every robot geom against the floor plus :data:`SELF_PAIRS`;
-    'none' — the floor pairs only. damping_bank adds, per joint, a general actuator ``Vk_*``
+    'none' — the floor pairs only. explicit_pairs: 'all' as an explicit pair list too
+    (:func:`all_pairs`; the same contacts, with per-pair parameters such as the friction solref
+    of the calibrated contacts). damping_bank adds, per joint, a general actuator ``Vk_*``
     whose force is +K_d·q̇ (its gains are set by :func:`load_model`): with joint damping K_d it
     makes C MuJoCo integrate the paper PD as MJX-JAX does (:func:`dcob_jax.humanoid.native`).
     """
     if self_collision not in SELF_COLLISION:
         raise ValueError(f"self_collision: {self_collision!r}; allowed are {SELF_COLLISION}")
     xml = XML_PATH.read_text()
-    if self_collision != "all":
+    if self_collision != "all" or explicit_pairs:
         robot = [g for g in GEOM_NAMES]
         pairs = [(FLOOR_GEOM, g) for g in robot]
         if self_collision == "pairs":
             pairs += list(SELF_PAIRS)
+        elif self_collision == "all":
+            pairs += all_pairs()
         lines = "\n".join(f'    <pair geom1="{a}" geom2="{b}"/>' for a, b in pairs)
         xml = xml.replace('contype="1" conaffinity="1"', 'contype="0" conaffinity="0"')
         xml = xml.replace("  <actuator>", f"  <contact>\n{lines}\n  </contact>\n\n  <actuator>")
@@ -187,7 +229,8 @@ def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
     xml replaces the text of :func:`model_xml` (the native model adds sensors to it).
     """
     if xml is None:
-        xml = model_xml(cfg.self_collision, damping_bank=damping_bank)
+        xml = model_xml(cfg.self_collision, damping_bank=damping_bank,
+                        explicit_pairs=cfg.contact != "legacy")
     m = mujoco.MjModel.from_xml_string(xml)
     m.opt.timestep = cfg.physics_dt
     m.opt.gravity[:] = (0.0, 0.0, -9.8)
@@ -226,7 +269,34 @@ def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
         m.pair_dim[:] = 3
         m.pair_margin[:] = 0.0
         m.pair_gap[:] = 0.0
+    apply_contact_setting(m, cfg, CONTACT_SETTINGS[cfg.contact])
     return m
+
+
+def apply_contact_setting(m: mujoco.MjModel, cfg: HumanoidConfig, setting: dict) -> None:
+    """Apply one formulation of :data:`CONTACT_SETTINGS` (or a trial setting of the contact
+    search, same keys) to a model built by :func:`load_model` for ``cfg``; 'legacy' changes
+    nothing."""
+    if setting["pd_in_solve"] and cfg.pd_integration == "implicit":
+        m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
+        hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
+        m.dof_armature[m.jnt_dofadr[hinge]] = cfg.physics_dt * cfg.kd
+        m.dof_damping[m.jnt_dofadr[hinge]] = 0.0
+    set_contact_params(m, setting)
+
+
+def set_contact_params(m: mujoco.MjModel, setting: dict) -> None:
+    """The contact part of a setting of :data:`CONTACT_SETTINGS`: cone, impratio, sliding
+    friction (None: leave the model's), the pairs' friction solref (None: MuJoCo's default)."""
+    m.opt.cone = (mujoco.mjtCone.mjCONE_ELLIPTIC if setting["cone"] == "elliptic"
+                  else mujoco.mjtCone.mjCONE_PYRAMIDAL)
+    m.opt.impratio = setting["impratio"]
+    if setting["friction"] is not None:  # None: cfg.friction (load_model)
+        m.geom_friction[:, 0] = setting["friction"]
+        if m.npair:
+            m.pair_friction[:, :2] = setting["friction"]
+    if m.npair:  # (0, 0): MuJoCo's "friction rows use the pair's solref"
+        m.pair_solreffriction[:] = setting["solreffriction"] or (0.0, 0.0)
 
 
 def _id(m: mujoco.MjModel, obj, name: str) -> int:

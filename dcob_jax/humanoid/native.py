@@ -44,29 +44,40 @@ STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 DISTANCE_CUTOFF = 0.05  # m; the distance sensors report min(distance, cutoff)
 
 
-def native_xml(cfg: HumanoidConfig) -> str:
+def native_xml(cfg: HumanoidConfig, extra_sensors: tuple[str, ...] = ()) -> str:
     """The C model's MJCF: :func:`model.model_xml` with the damping bank (implicit PD only) and
-    the sensors of the tick: floor distance of L0, L1, L12, L17; the 17 PD forces."""
-    xml = hm.model_xml(cfg.self_collision, damping_bank=cfg.pd_integration == "implicit")
+    the sensors of the tick: floor distance of L0, L1, L12, L17; the 17 PD forces; then
+    ``extra_sensors`` (MJCF sensor elements, for validation tools; the tick ignores them)."""
+    xml = hm.model_xml(cfg.self_collision, damping_bank=cfg.pd_integration == "implicit",
+                       explicit_pairs=cfg.contact != "legacy")
     dist = [f'    <distance name="floor_{hm.BODY_NAMES[b]}" body1="{hm.BODY_NAMES[b]}" '
             f'geom2="{hm.FLOOR_GEOM}" cutoff="{DISTANCE_CUTOFF}"/>' for b in hm.TOUCH_LINKS]
     frc = [f'    <actuatorfrc name="u_{a}" actuator="{a}"/>' for a in hm.ACTUATOR_NAMES]
-    sensors = "\n".join(["  <sensor>", *dist, *frc, "  </sensor>"])
+    extra = [f"    {e}" for e in extra_sensors]
+    sensors = "\n".join(["  <sensor>", *dist, *frc, *extra, "  </sensor>"])
     return xml.replace("</mujoco>", sensors + "\n</mujoco>")
 
 
-def native_model(cfg: HumanoidConfig) -> mujoco.MjModel:
+def native_model(cfg: HumanoidConfig, extra_sensors: tuple[str, ...] = ()) -> mujoco.MjModel:
     """The C model of ``cfg`` in the shared formulation (see the module docstring).
 
-    Implicit PD (``paper``): integrator ``Euler``, hinge damping K_d, actuators Vk = +K_d·q̇.
+    Implicit PD (``paper``), contact 'legacy': integrator ``Euler``, hinge damping K_d,
+    actuators Vk = +K_d·q̇. Contact 'calibrated' (``model.CONTACT_SETTINGS``): the same plus
+    hinge armature δt·K_d (seen by the constraint solve) and Euler's damping step disabled.
     Explicit PD (``skyai``): the MJX model's own settings. Warm start and auto-reset disabled.
     """
     implicit = cfg.pd_integration == "implicit"
-    m = hm.load_model(cfg, xml=native_xml(cfg), damping_bank=implicit)
+    m = hm.load_model(cfg, xml=native_xml(cfg, extra_sensors), damping_bank=implicit)
     if implicit:
         m.opt.integrator = mujoco.mjtIntegrator.mjINT_EULER
         hinge = m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE
         m.dof_damping[m.jnt_dofadr[hinge]] = cfg.kd
+        if hm.CONTACT_SETTINGS[cfg.contact]["pd_in_solve"]:
+            # the armature δt·K_d of load_model carries the implicit damping into the
+            # constraint solve; Euler's own damping step is switched off, and the explicit
+            # −K_d·q̇ of the joint damping cancels the bank's +K_d·q̇ (bit for bit the legacy
+            # step where no contact is active)
+            m.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_EULERDAMP
     # warm start off: the FULLPHYSICS vector is then the whole state (exact chunks and resume);
     # auto-reset off: a blow-up stays a blow-up (NaN or runaway), as on MJX, so the task's
     # divergence test sees it instead of a silent restart at the standing pose
