@@ -150,7 +150,7 @@ def sequences(a, cfg_legacy):
     """[(name, targets, action starts)] of the chosen set."""
     from benchmarks.ode import commands
     if a.sequences == "random":
-        from dcob_jax.bf.dat_format import load_ngnet
+        from dcob_jax.ngnet_file import load_ngnet
         from dcob_jax.experiments import default_humanoid_bf
         mu = load_ngnet(default_humanoid_bf(a.preset), dim=21).basis_set().mu
         out = [(f"grid3_{i}", *commands.random_grid3(i, a.seconds)) for i in range(a.count)]

@@ -121,7 +121,7 @@ def int_ranges(text: str, hint: str, noun: str) -> list[int]:
 def seed_list(text: str) -> list[int]:
     """--seeds: a count N (seeds 0 … N−1), a list '5,6,7' or a range '5-9' (both ends included),
     or a mix of both ('0-2,7'). A figure's learners can so be split over several processes or
-    machines and merged afterwards (scripts/merge_runs.py)."""
+    machines and merged afterwards (dcob-merge)."""
     hint = "expected a count N >= 1, a list like 5,6,7 or a range like 5-9"
     t = text.strip()
     if t.isdigit():

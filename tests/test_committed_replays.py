@@ -11,7 +11,8 @@ import os
 import pytest
 
 from dcob_jax.humanoid.replay import _basis, make_replay, run_replay
-from dcob_jax.results.learners import config_from_dict, file_sha256, load_theta
+from dcob_jax.ngnet_file import file_sha256
+from dcob_jax.results.learners import config_from_dict, load_theta
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -130,8 +130,8 @@ def greedy_targets(theta_file: str, seed: int, set_name: str = "DCOB", bf: str |
     def tick(env, plan, i):
         q_now = task.observe(env)[c_p]
         ref = asets.step_reference(plan, i, q_now, statics.dt, statics.reference_offset)
-        target = hm.control_targets(idx, env.data.qpos[qadr], ref.astype(dtype), plan.mode)
-        env, out = task.step(env, ref, plan.mode)
+        target = hm.control_targets(idx, env.data.qpos[qadr], ref.astype(dtype), plan.flags)
+        env, out = task.step(env, ref, plan.flags)
         return env, out, target
 
     env, plan = jax.jit(decide)(task.reset(None))
