@@ -35,8 +35,10 @@ def _humanoid(task):
     def make():
         from dcob_jax.experiments import humanoid_experiment
         from dcob_jax.presets import humanoid_config
-        # self_collision='all': the default when the references were recorded (now 'pairs')
-        cfg = humanoid_config(task, "paper", self_collision="all", **{f"{task}_time_limit_s": 0.3})
+        # self_collision='all' and contact='legacy': the defaults when the references were
+        # recorded (now 'pairs' and 'calibrated')
+        cfg = humanoid_config(task, "paper", self_collision="all", contact="legacy",
+                              **{f"{task}_time_limit_s": 0.3})
         return humanoid_experiment(cfg, seeds=1, episodes=2, bf=_small_humanoid_basis())
     return make
 
