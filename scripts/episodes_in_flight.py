@@ -5,13 +5,19 @@ completed episode at each E. From the repository root, with the package installe
     python scripts/episodes_in_flight.py run 1 4 16        # fig4_E<E>.npz / .json per E
     python scripts/episodes_in_flight.py analyse 1 4 16    # summary.json, summary_tables.md, fig4_inflight.png
     python scripts/episodes_in_flight.py cost 1 4 16       # cost_per_e.json
+    python scripts/episodes_in_flight.py run 1 4 16 --preset skyai       # fig4_skyai_E<E>.*
+    python scripts/episodes_in_flight.py learning 1 4 16 --preset skyai  # learning_cost_skyai.*
 
 ``run`` writes fig4_E<E>.npz (returns and lengths per learner, in completion order) and
 fig4_E<E>.json (timings, device). ``analyse`` compares the runs: curves per completed episode
 side by side, and per set the first episode where the 10-episode mean exceeds 0.9 and the window
 means with 95 % CIs. ``cost`` times 8 sets × 5 seeds × 300 episodes at each E interleaved in one
 process (E1, E4, E16, E1, …) so that a shared machine's load hits every E alike; median of three
-repeats. Every sub-command reads and writes in ``--dir`` (default runs/episodes_in_flight; the
+repeats. ``learning`` says what E costs in learning, per set: the per-seed median episode at which
+the 10-episode mean first exceeds 0.9 and the window means, each read in start order (a learner's
+i-th started episode, :mod:`dcob_jax.results.episode_order`) and in completion order (the log),
+and the window means that differ from E = 1's by more than the two 95 % CIs combined. ``--preset skyai`` runs the original's preset on
+the original's BF file (../shared/reference/ngnet222g.dat). ``run`` keeps a result already there. Every sub-command reads and writes in ``--dir`` (default runs/episodes_in_flight; the
 committed results are docs/episodes_in_flight).
 """
 
@@ -128,24 +134,32 @@ def _plot(curves, es, names, here):
     fig.savefig(os.path.join(here, "fig4_inflight.png"), dpi=110)
 
 
-def run_fig4(es, here):
+def _stem(preset, e):
+    """fig4_E<E> (paper preset, the committed files' names) or fig4_<preset>_E<E>."""
+    return f"fig4_E{e}" if preset == "paper" else f"fig4_{preset}_E{e}"
+
+
+def run_fig4(es, here, preset="paper", bf="grid:0"):
     from dcob_jax import runner
     from dcob_jax.experiments import nav_experiment
     from dcob_jax.results.io import environment_info, json_default
 
     os.makedirs(here, exist_ok=True)
     for e in es:
+        if os.path.exists(os.path.join(here, _stem(preset, e) + ".npz")):
+            print(f"{_stem(preset, e)}.npz exists in {here}; kept (remove it to run again)")
+            continue
         t0 = time.perf_counter()
-        exp = nav_experiment("paper", seeds=25, episodes=1000, episodes_in_flight=e)
+        exp = nav_experiment(preset, seeds=25, episodes=1000, episodes_in_flight=e, bf=bf)
         res = runner.run(exp, slots_per_chunk=4000 // e if e > 1 else 4000, progress=False,
                          checkpoint=False)
         assert res.info["complete"]
-        np.savez_compressed(os.path.join(here, f"fig4_E{e}.npz"), returns=res.returns,
+        np.savez_compressed(os.path.join(here, _stem(preset, e) + ".npz"), returns=res.returns,
                             ep_len=res.ep_len, ep_slot=res.ep_slot,
                             set_index=res.labels["set_index"], seed=res.labels["seed"],
                             set_names=np.asarray(res.labels["set_names"]), diverged=res.diverged,
                             diverged_at=res.diverged_at, completed=res.completed)
-        info = dict(episodes_in_flight=e, compile_s=res.info["compile_s"], run_s=res.info["run_s"],
+        info = dict(episodes_in_flight=e, preset=preset, bf=bf, compile_s=res.info["compile_s"], run_s=res.info["run_s"],
                     wall_s=time.perf_counter() - t0, batch_history=res.info["batch_history"],
                     env_steps=int(res.ep_len.sum()), decisions=int(res.ep_actions.sum()),
                     diverged_learners=[dict(set=res.labels["set_names"][int(res.labels["set_index"][i])],
@@ -153,9 +167,85 @@ def run_fig4(es, here):
                                             at_episode=int(res.diverged_at[i]))
                                        for i in np.flatnonzero(res.diverged)],
                     environment=environment_info())
-        with open(os.path.join(here, f"fig4_E{e}.json"), "w") as f:
+        with open(os.path.join(here, _stem(preset, e) + ".json"), "w") as f:
             json.dump(info, f, indent=1, default=json_default)
         print(e, round(info["run_s"], 1), "s", flush=True)
+
+
+def first_above_per_seed(r, level=0.9, width=10):
+    """Per learner (rows of r), the first episode whose trailing 10-episode mean exceeds level
+    (NaN where never)."""
+    out = [first_above(row, level, width) for row in r]
+    return np.array([np.nan if v is None else v for v in out], float)
+
+
+def learning_cost(es, here, preset="paper"):
+    """What E costs in learning: per set and E, the per-seed median episode to 0.9 and the window
+    means in start order (each learner's i-th started episode) and completion order (the log),
+    and which of E's window means differ from E = 1's by more than the two CIs combined. learning_cost_<preset>.json/.md."""
+    from dcob_jax.results.episode_order import in_start_order
+    from dcob_jax.results.io import RunResult
+
+    runs = {}
+    for e in es:
+        z = np.load(os.path.join(here, _stem(preset, e) + ".npz"))
+        w = z["returns"].shape[0]
+        get = lambda k, default: z[k] if k in z.files else default  # noqa: E731 (older files)
+        res = RunResult(z["returns"], z["ep_len"], z["ep_len"], np.zeros_like(z["ep_len"]),
+                        get("completed", np.isfinite(z["returns"]).sum(axis=1)),
+                        get("diverged", np.zeros(w, bool)), get("diverged_at", np.full(w, -1)),
+                        dict(set_index=z["set_index"], hyper_index=np.zeros(w, int),
+                             seed=z["seed"], set_names=list(z["set_names"])), {},
+                        ep_slot=z["ep_slot"])
+        runs[e] = {"completion": res, "start": in_start_order(res, e)}
+    names = [str(n) for n in runs[es[0]]["completion"].labels["set_names"]]
+    out = dict(preset=preset, episodes_in_flight=list(es), sets={})
+    for s, name in enumerate(names):
+        row = {}
+        for e in es:
+            for order in ("start", "completion"):
+                res = runs[e][order]
+                sel = (np.asarray(res.labels["set_index"]) == s) & ~np.asarray(res.diverged, bool)
+                r = np.asarray(res.returns, float)[sel]
+                f90 = first_above_per_seed(r)
+                cell = dict(median_first_above_0_9=None if np.isnan(f90).all() else
+                            float(np.nanmedian(np.where(np.isnan(f90), np.inf, f90))),
+                            never=int(np.isnan(f90).sum()), seeds=int(sel.sum()))
+                for label, lo, hi in WINDOWS:
+                    m, hw = _ci(np.nanmean(r[:, lo:hi], axis=1))
+                    cell[label] = dict(mean=m, ci95=hw)
+                row[f"E={e} {order}"] = cell
+        base = row[f"E={es[0]} start"]
+        for e in es[1:]:
+            for order in ("start", "completion"):
+                c = row[f"E={e} {order}"]
+                c["windows_differ_from_E1"] = [  # beyond the two CIs combined
+                    label for label, _, _ in WINDOWS
+                    if abs(c[label]["mean"] - base[label]["mean"])
+                    > math.hypot(c[label]["ci95"], base[label]["ci95"])]
+        out["sets"][name] = row
+    with open(os.path.join(here, f"learning_cost_{preset}.json"), "w") as f:
+        json.dump(out, f, indent=1, default=lambda v: None if v != v else v)
+    lines = [f"| set | " + " | ".join(f"E={e}: median ep. to 0.9 (start / completion)" for e in es)
+             + " | " + " | ".join(f"E={e}: last 100 (start / completion)" for e in es) + " |",
+             "|---" * (1 + 2 * len(es)) + "|"]
+    fmt = lambda v: "never" if v is None or not math.isfinite(v) else f"{v:.0f}"  # noqa: E731
+    for name, row in out["sets"].items():
+        cells = [f"{fmt(row[f'E={e} start']['median_first_above_0_9'])} / "
+                 f"{fmt(row[f'E={e} completion']['median_first_above_0_9'])}" for e in es]
+        cells += [f"{row[f'E={e} start']['last 100']['mean']:.3f} / "
+                  f"{row[f'E={e} completion']['last 100']['mean']:.3f}" for e in es]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    n_out = {f"E={e} {o}": sum(len(r[f"E={e} {o}"]["windows_differ_from_E1"])
+                               for r in out["sets"].values())
+             for e in es[1:] for o in ("start", "completion")}
+    lines += ["", f"Window means (3 windows × {len(names)} sets) that differ from E = {es[0]}'s by "
+              f"more than the two 95 % CIs combined (√(h₁² + h_E²)): "
+              + ", ".join(f"{k}: {v}" for k, v in n_out.items()) + "."]
+    with open(os.path.join(here, f"learning_cost_{preset}.md"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return out
 
 
 def cost_per_e(es, here, repeats=3):
@@ -185,17 +275,28 @@ def cost_per_e(es, here, repeats=3):
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("job", choices=("run", "analyse", "cost"))
+    p.add_argument("job", choices=("run", "analyse", "cost", "learning"))
     p.add_argument("es", nargs="*", type=int, metavar="E", help="episodes in flight (default 1 4 16)")
     p.add_argument("--dir", default="runs/episodes_in_flight", help="where the files are read and written")
+    p.add_argument("--preset", default="paper", choices=("paper", "skyai"), help="run, learning: the preset")
+    p.add_argument("--bf", default=None, help="run: the BF source (default: grid:0 for paper, the "
+                   "original's file ../shared/reference/ngnet222g.dat for skyai)")
     a = p.parse_args(argv)
     es = a.es or [1, 4, 16]
     if a.job == "analyse":
         res = analyse(es, a.dir)
         print(json.dumps({e: v["dcob_faster_than_every_radial"] for e, v in res.items()}))
         return 0
+    if a.job == "learning":
+        learning_cost(es, a.dir, a.preset)
+        return 0
     dcob_jax.cpu_batch_invariance()
-    (run_fig4 if a.job == "run" else cost_per_e)(es, a.dir)
+    if a.job == "run":
+        bf = a.bf or ("grid:0" if a.preset == "paper" else os.path.join("..", "shared", "reference",
+                                                                          "ngnet222g.dat"))
+        run_fig4(es, a.dir, a.preset, bf)
+    else:
+        cost_per_e(es, a.dir)
     return 0
 
 
