@@ -1,7 +1,7 @@
 """Gathered decisions on the CPU: the runner's tick (each decision on the deciding learner's own
-rows of the batch, ``LearnerProgram.decide_in_batch``) against the reference tick that takes the
+rows of the batch, ``runner.gathered.decide_in_batch``) against the reference tick that takes the
 learner's whole padded state out of the batch and puts it back
-(``runner.loop.reference_gathered_tick``), in one process, from the same state, with a bitwise
+(``runner.gathered.reference_gathered_tick``), in one process, from the same state, with a bitwise
 comparison of every leaf of the resulting states.
 
     python -m benchmarks.humanoid_decisions --from runs/parts_crawl/s0-4 --ticks 2000
@@ -28,7 +28,7 @@ from benchmarks.common import compile_aot, emit, time_call
 from dcob_jax.cli_common import _seed_list as parse_seeds
 from dcob_jax.experiments import humanoid_experiment
 from dcob_jax.presets import LONG_RUN, humanoid_config
-from dcob_jax.runner import loop
+from dcob_jax.runner import gathered, loop
 from dcob_jax.runner.checkpoint import load_checkpoint
 
 
@@ -67,7 +67,7 @@ def main(argv=None) -> None:
         state, chunk0 = jax.tree.map(np.array, ck["state"]), ck["chunks"]
     hyper, aset = inputs[1], inputs[2]
     outs = {}
-    for form, tick in (("in_batch", None), ("take_put", loop.reference_gathered_tick)):
+    for form, tick in (("in_batch", None), ("take_put", gathered.reference_gathered_tick)):
         fn, compile_s = compile_aot(loop.batched_chunk(prog, args.ticks, donate=False, gathered_tick=tick),
                                     state, hyper, aset, exp.shared)
         med, times = time_call(fn, state, hyper, aset, exp.shared, repeats=args.repeats, warmup=0)

@@ -132,22 +132,22 @@ def humanoid_action_sets(names: Sequence[str], cfg: HumanoidConfig) -> list[aset
 def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "paper",
                         action_sets: Sequence[str] = HUMANOID_ACTION_SETS, seeds=10,
                         episodes: int | None = None, bf: str | BasisSet | None = None,
-                        hypers=None, steps_per_slot: int = 1, skip_idle_decisions: bool = True,
+                        hypers=None, steps_per_slot: int = 1,
                         phys=None, dtype=jnp.float32, policy=None,
                         episodes_in_flight: int = 1, backend: str = "mjx",
                         threads: int = 1, decisions: str = "auto") -> Experiment:
     """The crawl or jump comparison (Figs. 6, 8): DCOB, GRID3, GRID5 × seeds in one program.
 
     One slot is one 5-ms control tick (the physics dominates; a decision is taken only at the
-    ticks where an action ends, and with ``skip_idle_decisions`` a tick at which no world of the
-    batch finishes an action skips the decision work altogether). Episodes default to the spec's
+    ticks where an action ends; the runner skips the decision work of a tick at which no world of
+    the batch finishes an action). Episodes default to the spec's
     2000 (crawl) and 5000 (jump). ``bf``: a .dat file or BasisSet of dimension 21; default: the
     shipped EM-generated set of the preset. ``episodes_in_flight``: E, episodes each learner runs
     at once, each on its own world (1: the paper's algorithm). ``backend``: ``'mjx'`` (MJX-JAX,
     on whatever device JAX uses) or ``'native'`` (C MuJoCo in the shared formulation on
     ``threads`` CPU threads, :mod:`dcob_jax.humanoid.native`); recorded in the metadata.
     ``decisions``: 'batched', 'gathered' or 'auto' (gathered where JAX runs on the CPU, batched
-    on a GPU; :func:`dcob_jax.runner.loop.batched_chunk` says why). The two forms round
+    on a GPU; :mod:`dcob_jax.runner.gathered` says why). The two forms round
     differently, so a run resumes only with the form it started with.
     """
     check_episodes_in_flight(episodes_in_flight)
@@ -168,6 +168,6 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
         task, specs, basis, d_n, cfg.learner, distance_norm="l2",
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
         steps_per_slot=steps_per_slot, dtype=dtype,
-        batch_axis=skip_idle_decisions, policy=policy, episodes_in_flight=episodes_in_flight,
+        policy=policy, episodes_in_flight=episodes_in_flight,
         decisions=resolve_decisions(decisions),
         metadata=dict(config=to_dict(cfg), bf=bf_info, backend=backend, threads=threads))

@@ -72,7 +72,7 @@ def _policy(key, q, tau, valid, index):
     return (greedy + index + (key[-1] % 3).astype(jnp.int32)) % n
 
 
-def _tiny(episodes_in_flight, steps_per_slot, batch_axis=False, episodes=7, sets=("DCOB",)):
+def _tiny(episodes_in_flight, steps_per_slot, episodes=7, sets=("DCOB",)):
     cfg = nav_config("paper", time_limit_s=1.5, **GAMMA_HYPER)
     basis = jittered_grid(0)
     d_n = nearest_bf_distances(basis, cfg.distance_norm)
@@ -81,7 +81,7 @@ def _tiny(episodes_in_flight, steps_per_slot, batch_axis=False, episodes=7, sets
         task, nav_action_sets(list(sets), cfg), basis, d_n, cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=1,
         episodes=episodes, steps_per_slot=steps_per_slot,
-        dtype=jnp.float64, batch_axis=batch_axis, policy=_policy,
+        dtype=jnp.float64, policy=_policy,
         episodes_in_flight=episodes_in_flight)
 
 
@@ -170,27 +170,34 @@ def _reference(exp, order=None):
     return theta, log, same_tick
 
 
-def _program_run(exp):
+def _program_run(exp, form="runner"):
+    """400 ticks of the runner's chunk (a decision's work skipped where no learner decides) or of
+    the learner's own program vmapped (every slot's work masked)."""
     keys, h, a = exp.device_inputs()
-    st = runner.batched_init(exp.program)(keys, h, a, exp.shared)
-    train_chunk = runner.batched_chunk(exp.program, 400)
-    st = train_chunk(st, h, a, exp.shared)
+    program, shared = exp.program, exp.shared
+    st = runner.batched_init(program)(keys, h, a, shared)
+    if form == "runner":
+        train_chunk = runner.batched_chunk(program, 400)
+    else:
+        train_chunk = jax.jit(lambda s, hh, aa, sh: jax.vmap(
+            lambda s1, h1, a1: program.run_slots(s1, h1, a1, sh, 400), in_axes=(0, 0, 0))(s, hh, aa))
+    st = train_chunk(st, h, a, shared)
     assert bool(st.learner.n_eps[0] == exp.program.episodes)
     return st
 
 
-@pytest.mark.parametrize("e, steps_per_slot, batch_axis", [
-    (3, 7, False),   # slots desynchronised: actions end on different ticks
-    (3, 7, True),    # the same with the decision work skipped where nobody decides
-    (4, None, False),  # every tick is one whole action: all slots decide on every tick
+@pytest.mark.parametrize("e, steps_per_slot, form", [
+    (3, 7, "program"),  # slots desynchronised: actions end on different ticks
+    (3, 7, "runner"),  # the same with the decision work skipped where nobody decides
+    (4, None, "runner"),  # every tick is one whole action: all slots decide on every tick
 ])
-def test_interleaving_equals_a_plain_python_reference(e, steps_per_slot, batch_axis):
+def test_interleaving_equals_a_plain_python_reference(e, steps_per_slot, form):
     with jax.enable_x64(True):
-        exp = _tiny(e, steps_per_slot or 10 ** 6, batch_axis)
+        exp = _tiny(e, steps_per_slot or 10 ** 6)
         if steps_per_slot is None:
-            exp = _tiny(e, exp.bundle.max_steps, batch_axis)
+            exp = _tiny(e, exp.bundle.max_steps)
         theta_ref, log_ref, same_tick = _reference(exp)
-        st = _program_run(exp)
+        st = _program_run(exp, form)
         assert same_tick > 0  # some ticks had several slots finishing an action
         np.testing.assert_allclose(np.asarray(st.learner.theta[0]), theta_ref, rtol=1e-9, atol=1e-11)
         log = st.log

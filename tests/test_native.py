@@ -408,7 +408,7 @@ def test_gathered_decisions_equal_batched_and_are_batch_independent():
     and decisions, hence the same actions) and returns within float32 rounding, for DCOB, GRID3
     and GRID5 (3125 rows) side by side. And a gathered learner gives bit for bit the same run
     alone as beside the other sets (no dependence on the batch or on the padding to GRID5)."""
-    kw = dict(sets=("DCOB", "GRID3", "GRID5"), episodes=4, time_limit_s=0.3, batch_axis=True)
+    kw = dict(sets=("DCOB", "GRID3", "GRID5"), episodes=4, time_limit_s=0.3)
     batched = _run_quiet(_native_experiment(decisions="batched", **kw))
     exp = _native_experiment(decisions="gathered", **kw)
     assert exp.program.decisions == "gathered" and exp.metadata["decisions"] == "gathered"
@@ -426,18 +426,18 @@ def test_gathered_decisions_equal_batched_and_are_batch_independent():
 @pytest.mark.parametrize("e", [1, pytest.param(2, marks=pytest.mark.slow)])
 def test_decisions_in_the_batch_are_bitwise_the_lone_learners(e):
     """The runner's gathered tick (each decision on the learner's own rows of the batch's θ and
-    traces, set by set: LearnerProgram.decide_in_batch) leaves every leaf of the state, θ and the
+    traces, set by set: runner.gathered.decide_in_batch) leaves every leaf of the state, θ and the
     traces included, bit for bit as taking each deciding learner out, deciding, putting it back."""
     import jax
 
-    from dcob_jax.runner import loop
+    from dcob_jax.runner import gathered, loop
 
     exp = _native_experiment(sets=("DCOB", "GRID3", "GRID5"), episodes=3, time_limit_s=0.2,
                              decisions="gathered", episodes_in_flight=e)
     inputs = exp.device_inputs()
     s0 = jax.tree.map(np.asarray, loop.batched_init(exp.program)(*inputs, exp.shared))
     out = {}
-    for name, tick in (("in_batch", None), ("take_put", loop.reference_gathered_tick)):
+    for name, tick in (("in_batch", None), ("take_put", gathered.reference_gathered_tick)):
         f = loop.batched_chunk(exp.program, 120, donate=False, gathered_tick=tick)
         out[name] = jax.tree.map(np.asarray, f(s0, inputs[1], inputs[2], exp.shared))
     assert int(out["in_batch"].learner.n_eps.sum()) >= 6  # episodes ended, resets were taken
@@ -450,8 +450,7 @@ def test_decisions_in_the_batch_are_bitwise_the_lone_learners(e):
 def test_gathered_decisions_with_episodes_in_flight():
     """E = 3: gathered decisions (a slot that did not end skips its work with a real branch)
     give the batched program's episodes."""
-    kw = dict(sets=("DCOB", "GRID5"), episodes=5, time_limit_s=0.2, batch_axis=True,
-              episodes_in_flight=3)
+    kw = dict(sets=("DCOB", "GRID5"), episodes=5, time_limit_s=0.2, episodes_in_flight=3)
     batched = _run_quiet(_native_experiment(decisions="batched", **kw))
     gathered = _run_quiet(_native_experiment(decisions="gathered", **kw))
     np.testing.assert_array_equal(gathered.ep_len, batched.ep_len)
@@ -470,8 +469,7 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     from dcob_jax.results.io import load_result
     from dcob_jax.results.merge import merge_results
 
-    kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.2, batch_axis=True,
-              decisions="gathered")
+    kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.2, decisions="gathered")
     joint = runner.run(_native_experiment(seeds=[0, 1], **kw), out_dir=str(tmp_path / "joint"),
                        name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
     for i, seeds in enumerate(([1], [0])):
@@ -523,7 +521,7 @@ def test_parts_rejoined_continue_as_the_joint_run(tmp_path):
     part of other settings are refused, naming what is wrong."""
     from dcob_jax import runner
 
-    kw = dict(sets=("DCOB",), episodes=4, time_limit_s=0.2, batch_axis=True, decisions="gathered",
+    kw = dict(sets=("DCOB",), episodes=4, time_limit_s=0.2, decisions="gathered",
               steps_per_slot=1)  # a slot is a tick: 4 episodes of 40 ticks, four chunks of 40
     run = functools.partial(runner.run, name="crawl", slots_per_chunk=40, progress=False)
     exps = {s: _native_experiment(seeds=list(s), **kw) for s in ((0,), (1,), (0, 1))}
@@ -573,8 +571,8 @@ def test_skipping_idle_physics_changes_nothing():
     """The native task skips the physics of worlds that do not run (finished learners, idle
     slots: Task.step_masked); the results equal those of stepping every world. E = 2 with an odd
     budget leaves a slot idle at the end, and the two sets finish at different ticks."""
-    kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.15, batch_axis=True,
-              decisions="gathered", episodes_in_flight=2)
+    kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.15, decisions="gathered",
+              episodes_in_flight=2)
     exp = _native_experiment(**kw)
     assert exp.program.task.step_masked is not None
     skip = _run_quiet(exp)

@@ -123,7 +123,7 @@ def test_greedy_limit_and_invalid_max():
     q = jnp.array([0.2, 0.9, 0.5])
     valid = jnp.array([True, False, True])
     assert int(boltzmann.boltzmann_sample(jax.random.PRNGKey(1), q, 1e-6, valid)) == 2
-    assert float(q_lambda.masked_max(q, valid)) == pytest.approx(0.5)
+    assert float(boltzmann.masked_max(q, valid)) == pytest.approx(0.5)
 
 
 def _h(cfg):

@@ -1,12 +1,19 @@
-"""Boltzmann (softmax) action selection over the valid actions (`learner.md` §9)."""
+"""Boltzmann (softmax) action selection over the valid actions and the greedy value they are
+measured from (`learner.md` §9)."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
 
-from dcob_jax.learner.q_lambda import masked_max
-from dcob_jax.numerics import prefix_sum, softmax
+from dcob_jax.numerics import prefix_sum, softmax, tree_max
+
+
+def masked_max(q, valid=None):
+    """V(x) = max_b Q(x, b) over the valid actions: (|A|,) → ()."""
+    if valid is None:
+        return tree_max(q)
+    return tree_max(jnp.where(valid, q, -jnp.inf))
 
 
 def boltzmann_logits(q, tau, valid=None):

@@ -24,8 +24,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from dcob_jax.numerics import tree_max
-
 
 class Transition(NamedTuple):
     """One finished action n of one episode, as the update sees it (scalars but ``phi_tm1``)."""
@@ -60,13 +58,6 @@ def q_values(theta, phi):
     not depend on the batch around it (tests/test_runner.py checks a world alone against its batch),
     and it is twice as fast as the fixed-order tree of :func:`dcob_jax.numerics.matvec`."""
     return jnp.dot(theta, phi, precision=jax.lax.Precision.HIGHEST)
-
-
-def masked_max(q, valid=None):
-    """V(x) = max_b Q(x, b) over the valid actions."""
-    if valid is None:
-        return tree_max(q)
-    return tree_max(jnp.where(valid, q, -jnp.inf))
 
 
 def peng_q_lambda(theta, trace, transition: Transition, *, alpha, gamma, lambda_,

@@ -127,16 +127,14 @@ def make_shared(task, basis: BasisSet, d_n: np.ndarray, tables: np.ndarray, dtyp
 def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet, d_n: np.ndarray,
                     learner: LearnerConfig, *, distance_norm: str, reference_offset: int,
                     seeds, episodes: int, hypers=None, steps_per_slot: int | None = None,
-                    dtype=jnp.float32,
-                    batch_axis: bool = False, policy=None, metadata: dict | None = None,
+                    dtype=jnp.float32, policy=None, metadata: dict | None = None,
                     episodes_in_flight: int = 1, decisions: str = "batched") -> Experiment:
     """Assemble an experiment from a task, action-set specs and a basis set (validated first).
 
     ``episodes``: each learner's budget N; ``episodes_in_flight``: E, the episodes each learner
     runs at once (see :mod:`dcob_jax.learner.program` for the semantics; 1 is the paper's
-    algorithm). ``decisions``: 'batched' or 'gathered' (see
-    :func:`dcob_jax.runner.loop.batched_chunk`; 'gathered' suits CPU cores when few learners
-    decide per tick)."""
+    algorithm). ``decisions``: 'batched' or 'gathered' (see :mod:`dcob_jax.runner.gathered`;
+    'gathered' suits CPU cores when few learners decide per tick)."""
     check_positive_int("episodes", episodes)
     check_choice("decisions", decisions, DECISIONS)
     check_episodes_in_flight(episodes_in_flight)
@@ -154,7 +152,7 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
         episodes=int(episodes), steps_per_slot=int(steps_per_slot),
         episodes_in_flight=int(episodes_in_flight), bootstrap_at_end=learner.bootstrap_at_end,
         value_cache=learner.value_cache, trace_max=float(learner.trace_max), dtype=dtype,
-        batch_axis=WORLD_AXIS if batch_axis else None, policy=policy, decisions=decisions,
+        policy=policy, decisions=decisions,
         set_sizes=tuple(int(n) for n in bundle.num_actions))
     shared = make_shared(task, basis, d_n, bundle.tables, dtype)
     meta = dict(task=task.name, task_info=task.info, action_sets=list(bundle.names),

@@ -26,6 +26,7 @@ import numpy as np
 from dcob_jax.checks import check_positive_int
 from dcob_jax.learner.program import LearnerProgram, ProgramState
 from dcob_jax.results.io import RunResult, atomic_json, environment_info, save_result
+from dcob_jax.runner import gathered
 from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint, save_checkpoint
 from dcob_jax.runner.experiment import WORLD_AXIS, Experiment, Worlds
 from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress, fixed_share_for
@@ -38,22 +39,26 @@ from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress, fix
 def batched_init(program: LearnerProgram):
     """jit(vmap(init)) over learners: (keys, hyper, aset, shared) → ProgramState with a learner
     axis."""
-    return jax.jit(jax.vmap(program.init, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS))
+    return jax.jit(jax.vmap(program.init, in_axes=(0, 0, 0, None)))
+
+
+def batched_tick(program: LearnerProgram, states: ProgramState, hyper, aset, shared):
+    """One tick of the batch, decisions vmapped: every learner's task steps, then the decisions
+    of all (masked where no slot ended) if any learner decides (on most of the humanoid's ticks
+    none does); with E > 1 a slot's work runs if that slot of any learner ended."""
+    states, ended = jax.vmap(program.advance)(states)
+    needed = None if program.episodes_in_flight == 1 else jnp.any(ended, axis=0)
+    decide = jax.vmap(functools.partial(program.decide, needed=needed), in_axes=(0, 0, 0, None, 0))
+    return jax.lax.cond(jnp.any(ended), lambda: decide(states, hyper, aset, shared, ended),
+                        lambda: states)
 
 
 def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = True, mesh=None,
                   gathered_tick=None):
-    """jit of ``num_slots`` ticks of vmap(tick) over learners (one chunk). A tick at which no
-    learner of the batch is live is skipped, so a chunk costs little once all have finished.
-
-    With ``program.decisions == 'gathered'`` a tick is the physics of every learner (vmapped)
-    followed by a loop over the learners that decide, each taking its decisions alone on its own
-    rows of θ (:meth:`LearnerProgram.decide`); the others pay nothing. On CPU cores this is the
-    fast form: a Fig. 6 batch of 30 learners has a learner ending an action on most ticks, but
-    only one or two at a time, and a masked vmapped decision costs every learner a pass over θ
-    and its trace padded to the largest set (GRID5's 3125 rows). On a GPU the vmapped form is
-    the fast one. ``gathered_tick``: another implementation of that tick (checks and benchmarks:
-    :func:`reference_gathered_tick`).
+    """jit of ``num_slots`` ticks of the batch (one chunk): :func:`batched_tick`, or with
+    ``program.decisions == 'gathered'`` :func:`.gathered.gathered_tick` (the CPU's form; that
+    module says why), or ``gathered_tick`` in its place (:func:`.gathered.reference_gathered_tick`
+    for checks). A tick at which no learner is live is skipped: a finished chunk costs little.
 
     With a ``mesh`` (see :func:`world_mesh`) the learner axis of every input and output is sharded
     over it and the shared data replicated, so a chunk's output state is a valid input of the next
@@ -63,9 +68,9 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
     if program.decisions == "gathered":
         if mesh is not None:
             raise ValueError("decisions: 'gathered' runs on one device; use 'batched' with devices")
-        vtick = functools.partial(gathered_tick or _gathered_tick, program)
+        vtick = functools.partial(gathered_tick or gathered.gathered_tick, program)
     else:
-        vtick = jax.vmap(program.tick, in_axes=(0, 0, 0, None), axis_name=WORLD_AXIS)
+        vtick = functools.partial(batched_tick, program)
 
     def chunk(state, hyper, aset, shared):
         def body(s, _):
@@ -84,53 +89,11 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
                    out_shardings=part)
 
 
-def _gathered_tick(program: LearnerProgram, states: ProgramState, hyper, aset, shared) -> ProgramState:
-    """One tick of a batch with gathered decisions: the physics of every learner at once, then
-    each learner that has a slot whose action ended takes its decisions alone, set after set and
-    in learner order within a set (learners share nothing, so the order changes no number). A
-    set's loop knows the set's row count statically, so each decision reads and writes only its
-    own rows of the batch's θ and traces, in place (:meth:`LearnerProgram.decide_in_batch`)."""
-    states, ended = jax.vmap(program.advance)(states)
-    deciding = jnp.any(ended, axis=-1)
-    width = deciding.shape[0]
-    groups = program.row_groups()
-    for k, rows in enumerate(groups):
-        mine = deciding if len(groups) == 1 else deciding & (aset.set_index == k)
-        order = jnp.nonzero(mine, size=width, fill_value=0)[0]
-
-        def one(j, st, order=order, rows=rows):
-            return program.decide_in_batch(st, order[j], rows, hyper, aset, shared, ended)
-
-        states = jax.lax.fori_loop(0, jnp.sum(mine.astype(jnp.int32)), one, states)
-    return states
-
-
-def reference_gathered_tick(program: LearnerProgram, states: ProgramState, hyper, aset,
-                            shared) -> ProgramState:
-    """The gathered tick as first written, kept as the reference that :func:`_gathered_tick` is
-    checked against bit for bit (tests, ``benchmarks.humanoid_decisions``): each deciding
-    learner's whole state, θ and traces padded to the largest set, taken out of the batch,
-    :meth:`LearnerProgram.decide` on it, put back. Several times slower per decision on the CPU."""
-    states, ended = jax.vmap(program.advance)(states)
-    deciding = jnp.any(ended, axis=-1)
-    order = jnp.nonzero(deciding, size=deciding.shape[0], fill_value=0)[0]
-
-    def one(k, st):
-        i = order[k]
-        take = lambda t: jax.tree.map(lambda v: jax.lax.dynamic_index_in_dim(v, i, 0, False), t)  # noqa: E731
-        s_i = program.decide(take(st), take(hyper), take(aset), shared, take(ended))
-        return jax.tree.map(lambda v, u: jax.lax.dynamic_update_index_in_dim(v, u, i, 0), st, s_i)
-
-    return jax.lax.fori_loop(0, jnp.sum(deciding.astype(jnp.int32)), one, states)
-
-
 def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
     """``train(key, hyper, aset, shared) -> ProgramState`` for one learner: the whole run,
     compiled. Runs fixed-length chunks of ticks until the learner has completed its episodes (or
     diverged). Under ``vmap`` the loop runs until every learner is done, finished ones frozen by
     masks."""
-    if program.batch_axis is not None:
-        raise ValueError("make_train: build the program with batch_axis=None")
 
     def train(key, hyper, aset, shared):
         state = program.init(key, hyper, aset, shared)
