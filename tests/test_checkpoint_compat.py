@@ -10,7 +10,7 @@ import numpy as np
 from dcob_jax import runner
 from dcob_jax.experiments import nav_experiment
 
-CHECKPOINT = os.path.join(os.path.dirname(__file__), "data", "ckpt_74cb6e8_nav.ckpt.npz")
+CHECKPOINT = os.path.join(os.path.dirname(__file__), "data", "checkpoint_74cb6e8_nav.npz")
 RUN_KW = dict(slots_per_chunk=20, progress=False, min_batch=2)
 STOP_AFTER = 2  # chunks in the checkpoint
 

@@ -5,7 +5,8 @@ commit's code on the path:
 
     PYTHONPATH=<checkout of 74cb6e8> python tests/scripts/record_old_checkpoint.py
 
-Writes tests/data/ckpt_74cb6e8_nav.ckpt.npz (the run's other files are not kept).
+Writes tests/data/checkpoint_74cb6e8_nav.npz (the run's run.ckpt.npz, renamed: .gitignore leaves
+out *.ckpt.npz; the run's other files are not kept).
 """
 
 import os
