@@ -182,7 +182,7 @@ def _program_run(exp, form="runner"):
         train_chunk = jax.jit(lambda s, hh, aa, sh: jax.vmap(
             lambda s1, h1, a1: program.run_slots(s1, h1, a1, sh, 400), in_axes=(0, 0, 0))(s, hh, aa))
     st = train_chunk(st, h, a, shared)
-    assert bool(st.learner.n_eps[0] == exp.program.episodes)
+    assert bool(np.all(st.learner.n_eps == exp.program.episodes))
     return st
 
 
@@ -208,6 +208,18 @@ def test_interleaving_equals_a_plain_python_reference(e, steps_per_slot, form):
         assert sorted({g[1] for g in got}) == list(range(e))  # every slot ran episodes
         assert int(st.learner.started[0]) == exp.program.episodes
         assert not bool(np.asarray(st.slots.active[0]).any())
+
+
+@pytest.mark.parametrize("e", [1, 3])
+def test_skipping_idle_decisions_changes_nothing(e):
+    """The runner's chunk skips the decision work of a tick (and, E > 1, of a slot) at which no
+    learner decides; every leaf of the state equals that of the learner's own program vmapped,
+    where every decision's work runs masked. Ticks of 7 steps: actions end on different ticks."""
+    with jax.enable_x64(True):
+        exp = _tiny(e, 7, episodes=5, sets=("DCOB", "R4"))
+        a, b = _program_run(exp, "runner"), _program_run(exp, "program")
+    for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(a), jax.tree_util.tree_leaves(b)):
+        assert np.asarray(x).tobytes() == np.asarray(y).tobytes(), jax.tree_util.keystr(path)
 
 
 def test_slot_order_matters_and_is_respected():

@@ -1,24 +1,24 @@
-"""One decision of one episode slot, in the paper's steps (`learner.md` §8–§9, `navigation.md`
-§6.1 steps 5–8): at the end of action n, at x' = x_{n+1},
+"""One decision of one episode slot, in the steps of `learner.md` §8.3 (`navigation.md` §6.1
+step 5): at the end of action n, at x' = x_{n+1},
 
-1. :func:`select_action`: the next action a_{n+1} at x' with the current θ, and the values the
-   update will use (cached, one update stale as in the paper);
-2. :func:`q_lambda_step`: Peng's Q(λ) update of θ and of the slot's trace for action n
-   (:func:`~dcob_jax.learner.q_lambda.peng_q_lambda`), its TD values brought up to date with the
-   other slots' updates when E > 1 (:func:`td_values`, :func:`own_change_of_next_values`);
-3. :func:`log_episode`: at an episode end, the episode in the learner's log; a new episode's
-   first action is then selected at the start state with θ as just updated;
-4. :func:`begin_next_action`: the next action's plan and the slot's new state.
+1. :func:`select_action` (§8.3 steps 1–2): the next action a' at x' with the current θ, and the
+   values its update will use (cached, one update stale as in the paper);
+2. :func:`q_lambda_step` (steps 3–7): Peng's Q(λ) update of θ and of the slot's trace for action
+   n (:func:`~dcob_jax.learner.q_lambda.peng_q_lambda`), its TD values brought up to date with
+   the other slots' updates when E > 1 (:func:`td_values`, :func:`own_change_of_next_values`);
+3. :func:`log_episode` (step 9): at an episode end, the episode in the learner's log, and a new
+   episode's first action selected at its start state with θ as just updated;
+4. :func:`begin_next_action` (steps 8–9): the next action's plan and the slot's new state.
 
 Each function handles one slot of one learner; ``p`` is the learner's static description
 (:class:`~dcob_jax.learner.program.LearnerProgram`, read for its fields only).
 :meth:`LearnerProgram.decide <dcob_jax.learner.program.LearnerProgram.decide>` computes what does
-not depend on θ
-(:func:`observe_arrival`) and the plans (:func:`begin_next_action`) for all slots at once, and
-:func:`decide_slot` (steps 1–3) for one slot after another, each seeing θ as the previous left it.
-A slot whose action did not end (``do`` False) passes through :func:`decide_slot` unchanged: its
-masks are folded into the update's scalars and into single-element writes of the log, so a
-masked decision costs no extra pass over θ, the trace or the log.
+not depend on θ (:func:`observe_arrival`) and the plans (:func:`begin_next_action`) for all slots
+at once, and :func:`decide_slot` (steps 1–3) for one slot after another, each seeing θ as the
+previous left it. A slot whose action did not end (``do`` False) passes through
+:func:`decide_slot` unchanged: its masks are folded into the update's scalars and into
+single-element writes of the log, so a masked decision costs no extra pass over θ, the trace or
+the log.
 """
 
 from __future__ import annotations
