@@ -106,6 +106,9 @@ class LearnerProgram:
     # |A| of each action set of the run, by ``ActionSetParams.set_index`` (a decision may read and
     # write only these rows of θ and the traces); None: every learner uses all ``num_actions``
     set_sizes: tuple[int, ...] | None = None
+    # the longest action of those sets, in task steps (None: unknown): with ticks at least this
+    # long every running slot ends its action at every tick
+    max_action_steps: int | None = None
 
     @property
     def catch_up(self) -> bool:

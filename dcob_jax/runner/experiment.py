@@ -153,7 +153,7 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
         episodes_in_flight=int(episodes_in_flight), bootstrap_at_end=learner.bootstrap_at_end,
         value_cache=learner.value_cache, trace_max=float(learner.trace_max), dtype=dtype,
         policy=policy, decisions=decisions,
-        set_sizes=tuple(int(n) for n in bundle.num_actions))
+        set_sizes=tuple(int(n) for n in bundle.num_actions), max_action_steps=int(bundle.max_steps))
     shared = make_shared(task, basis, d_n, bundle.tables, dtype)
     meta = dict(task=task.name, task_info=task.info, action_sets=list(bundle.names),
                 num_actions=list(bundle.num_actions), max_actions=bundle.max_actions,

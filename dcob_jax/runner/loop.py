@@ -37,20 +37,21 @@ from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress, fix
 
 
 def batched_init(program: LearnerProgram):
-    """jit(vmap(init)) over learners: (keys, hyper, aset, shared) → ProgramState with a learner
-    axis."""
+    """jit(vmap(init)) over learners: (keys, hyper, aset, shared) → ProgramState, learners first."""
     return jax.jit(jax.vmap(program.init, in_axes=(0, 0, 0, None)))
 
 
 def batched_tick(program: LearnerProgram, states: ProgramState, hyper, aset, shared):
     """One tick of the batch, decisions vmapped: every learner's task steps, then the decisions
-    of all (masked where no slot ended) if any learner decides (on most of the humanoid's ticks
-    none does); with E > 1 a slot's work runs if that slot of any learner ended."""
+    of all (masked where no slot ended), skipped if no learner decides where ticks are shorter
+    than actions (most of the humanoid's ticks; with E > 1 per slot index)."""
     states, ended = jax.vmap(program.advance)(states)
-    needed = None if program.episodes_in_flight == 1 else jnp.any(ended, axis=0)
-    decide = jax.vmap(functools.partial(program.decide, needed=needed), in_axes=(0, 0, 0, None, 0))
-    return jax.lax.cond(jnp.any(ended), lambda: decide(states, hyper, aset, shared, ended),
-                        lambda: states)
+    skip = program.max_action_steps is None or program.steps_per_slot < program.max_action_steps
+    needed = jnp.any(ended, axis=0) if skip and program.episodes_in_flight > 1 else None
+    vdecide = jax.vmap(functools.partial(program.decide, needed=needed), in_axes=(0, 0, 0, None, 0))
+    decide = functools.partial(vdecide, states, hyper, aset, shared, ended)
+    # where every running slot decides at every tick, a branch would only cost copies
+    return jax.lax.cond(jnp.any(ended), decide, lambda: states) if skip else decide()
 
 
 def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = True, mesh=None,
@@ -90,10 +91,9 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
 
 
 def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
-    """``train(key, hyper, aset, shared) -> ProgramState`` for one learner: the whole run,
-    compiled. Runs fixed-length chunks of ticks until the learner has completed its episodes (or
-    diverged). Under ``vmap`` the loop runs until every learner is done, finished ones frozen by
-    masks."""
+    """``train(key, hyper, aset, shared) -> ProgramState`` for one learner: the whole run, compiled;
+    chunks of ticks until it has completed its episodes (or diverged). Under ``vmap`` the loop
+    runs until every learner is done, finished ones frozen by masks."""
 
     def train(key, hyper, aset, shared):
         state = program.init(key, hyper, aset, shared)
