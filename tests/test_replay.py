@@ -379,6 +379,23 @@ def test_cli_errors_name_the_flag(saved_file, tmp_path, args, flag, capsys):
     assert not (tmp_path / "out").exists()  # nothing ran
 
 
+def test_cli_boltzmann_replay_takes_the_learners_final_temperature(saved_file, tmp_path, capsys):
+    """--policy boltzmann without --tau replays at τ(N_eps) of the learner's schedule (it called a
+    temperature function that q_lambda does not have)."""
+    from dcob_jax.learner.schedules import temperature
+    from dcob_jax.results.learners import config_from_dict, load_theta
+
+    assert replay_cli.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3",
+                            "--out", str(tmp_path / "b"), "--seconds", "0.05", "--no-render",
+                            "--policy", "boltzmann"]) == 0
+    rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    saved = load_theta(saved_file)
+    w = int(np.flatnonzero((np.asarray(saved.set_names)[saved.set_index] == "DCOB")
+                           & (saved.seed == 3))[0])
+    want = float(temperature(config_from_dict(saved.config).learner.hyper(), float(saved.n_eps[w])))
+    assert rec["policy"] == "boltzmann" and rec["tau"] == pytest.approx(want)
+
+
 def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     out = tmp_path / "fig"
     replay_cli.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3", "--out",

@@ -145,7 +145,7 @@ def _prepare(a):
 
     from dcob_jax.humanoid.config import HUMANOID_TASKS
     from dcob_jax.ngnet_file import file_sha256, load_ngnet
-    from dcob_jax.learner import q_lambda
+    from dcob_jax.learner import schedules
     from dcob_jax.results.learners import config_from_dict, load_theta, select_learner
 
     try:
@@ -205,7 +205,7 @@ def _prepare(a):
         if saved.n_eps[w] < 0 or int(saved.hyper_index[w]) != 0 or saved.config is None:
             _fail("--tau: the file does not say the learner's final temperature (no n_eps or "
                   "config, or a hyperparameter sweep); give --tau")
-        tau = float(q_lambda.temperature(cfg.learner.hyper(), float(saved.n_eps[w])))
+        tau = float(schedules.temperature(cfg.learner.hyper(), float(saved.n_eps[w])))
     return saved, cands, cfg, bf, sha, basis, tau
 
 
