@@ -34,6 +34,7 @@ import numpy as np
 
 from benchmarks.common import emit
 
+from dcob_jax.environment import NO_FLAGS
 from dcob_jax.humanoid import env as henv, rewards
 from dcob_jax.humanoid import model as hm
 from dcob_jax.humanoid import native
@@ -121,7 +122,7 @@ def cmd_task(args):
 
             def run(s, refs):
                 def body(s, ref):
-                    s, o = jax.vmap(task.step, in_axes=(0, 0, None))(s, ref, jnp.int32(0))
+                    s, o = jax.vmap(task.step, in_axes=(0, 0, None))(s, ref, NO_FLAGS)
                     return s, o.reward
 
                 return jax.lax.scan(body, s, refs)
@@ -175,7 +176,7 @@ def random_episode_program(task, ticks: int, kind: str):
                 base = jnp.where(start, tgt, base)
                 until = jnp.where(start, k + jax.random.randint(k_dur, (), 10, 61), until)
             s = jax.lax.cond(start, task.begin_action, lambda s: s, s)
-            s, o = task.step(s, base, jnp.int32(0))
+            s, o = task.step(s, base, NO_FLAGS)
             live = ~done
             ret = ret + jnp.where(live, o.reward, 0.0)
             touch = rewards.touching(s.filt)

@@ -35,7 +35,8 @@ import numpy as np
 
 from benchmarks.common import compile_aot, emit, time_call
 
-from dcob_jax.cli_common import _cpu_list, pin_cpus
+from dcob_jax.cli_common import cpu_list, pin_cpus
+from dcob_jax.environment import NO_FLAGS
 
 from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import env as henv
@@ -261,7 +262,7 @@ def drift(args):
         def episode(refs):
             def tick(env, ref):
                 x = task.observe(env)
-                env, _ = task.step(env, ref, jnp.zeros((), jnp.int32))
+                env, _ = task.step(env, ref, NO_FLAGS)
                 return env, x
             env, xs = jax.lax.scan(tick, task.reset(None), refs)
             return jnp.concatenate([xs, task.observe(env)[None]], 0)
@@ -316,7 +317,7 @@ def main():
                    help="run time per E after its compile (inflight)")
     p.add_argument("--total-s", type=float, default=1e9,
                    help="start no further E after this many seconds (inflight)")
-    p.add_argument("--cpus", type=_cpu_list, default=None,
+    p.add_argument("--cpus", type=cpu_list, default=None,
                    help="run on these CPUs only, e.g. 0 or 2-3 (Linux; recorded as cpus)")
     p.add_argument("--concurrent", type=int, default=1,
                    help="inflight: how many such processes the caller started together (recorded)")

@@ -302,9 +302,3 @@ def import_mjx() -> None:
             f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "
             f"mjx extra: pip install 'dcob_jax[mjx]' (in a checkout: pip install -e '.[mjx]')"
         ) from None
-
-
-# The names these had before they were public, for code outside the package that still uses them
-# (benchmarks/, scripts/); new code imports the public names.
-_Parser, _Formatter, _int_at_least, _seed_list, _cpu_list, _compact, _file_stem, _devices = (
-    Parser, Formatter, int_at_least, seed_list, cpu_list, compact, file_stem, devices_flag)

@@ -36,6 +36,9 @@ class StepFlags(NamedTuple):
     own_reference: jnp.ndarray
 
 
+NO_FLAGS = StepFlags(False, False, False)  # a plain reference: none of the flags (static)
+
+
 class StepOut(NamedTuple):
     """What one task step reports (scalars)."""
 

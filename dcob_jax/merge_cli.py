@@ -17,18 +17,18 @@ from __future__ import annotations
 import os
 import sys
 
-from dcob_jax.cli_common import UsageError, _file_stem, _Formatter, _Parser, check_out_dir, out_dir_lock
+from dcob_jax.cli_common import Formatter, Parser, UsageError, check_out_dir, file_stem, out_dir_lock
 
 PROG = "dcob-merge"
 
 
-def _parser() -> _Parser:
-    p = _Parser(prog=PROG, formatter_class=_Formatter,
+def _parser() -> Parser:
+    p = Parser(prog=PROG, formatter_class=Formatter,
                 description="Merge the runs of one experiment's disjoint learners (e.g. a figure "
                             "split by --seeds over processes) into the result one run of all of "
                             "them would have written.")
     p.add_argument("parts", nargs="+", metavar="PART_DIR", help="the parts' --out folders")
-    p.add_argument("--task", required=True, type=_file_stem,
+    p.add_argument("--task", required=True, type=file_stem,
                    help="the results' file stem in every part: crawl, jump, nav, …")
     p.add_argument("--out", required=True, metavar="DIR", help="where the merged files go")
     p.add_argument("--force", action="store_true",

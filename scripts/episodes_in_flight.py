@@ -226,7 +226,7 @@ def learning_cost(es, here, preset="paper"):
         out["sets"][name] = row
     with open(os.path.join(here, f"learning_cost_{preset}.json"), "w") as f:
         json.dump(out, f, indent=1, default=lambda v: None if v != v else v)
-    lines = [f"| set | " + " | ".join(f"E={e}: median ep. to 0.9 (start / completion)" for e in es)
+    lines = ["| set | " + " | ".join(f"E={e}: median ep. to 0.9 (start / completion)" for e in es)
              + " | " + " | ".join(f"E={e}: last 100 (start / completion)" for e in es) + " |",
              "|---" * (1 + 2 * len(es)) + "|"]
     fmt = lambda v: "never" if v is None or not math.isfinite(v) else f"{v:.0f}"  # noqa: E731

@@ -10,7 +10,7 @@ import os
 
 import pytest
 
-from dcob_jax.humanoid.replay import _basis, make_replay, run_replay
+from dcob_jax.humanoid.replay import humanoid_basis, make_replay, run_replay
 from dcob_jax.ngnet_file import file_sha256
 from dcob_jax.results.learners import config_from_dict, load_theta
 
@@ -46,7 +46,7 @@ def test_committed_replay_is_bitwise(record):
     assert cfg.contact == "legacy"  # learned before the field existed: the legacy model
     bf = _in_repo(rec["bf"])
     assert file_sha256(bf) == rec["bf_sha256"] == saved.bf_sha256
-    r = make_replay(cfg, action_set=saved.set_names[saved.set_index[w]], bf=_basis(bf),
+    r = make_replay(cfg, action_set=saved.set_names[saved.set_index[w]], bf=humanoid_basis(bf),
                     backend="native")
     _, info = run_replay(r, saved.learner_theta(w), seed=rec["policy_seed"])
     assert info["end"] == rec["end"]

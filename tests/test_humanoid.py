@@ -29,6 +29,7 @@ from dcob_jax.environment import StepFlags  # noqa: E402
 from dcob_jax.humanoid import env, model as hm, rewards  # noqa: E402
 
 HOLD_ZERO = StepFlags(*(jnp.zeros((), bool),) * 3)  # every joint but q1…q5 held at 0
+FREE = HOLD_ZERO._replace(free_uncontrolled=jnp.ones((), bool))  # grid 'free'
 
 PI = math.pi
 
@@ -536,24 +537,24 @@ def test_crawl_tick(crawl_paper, crawl_tick):
     step, 25 physics steps, no retrace on the second call; the crawl's episode-end flags."""
     task = crawl_paper
     s0 = task.reset(None)
-    s1, out = crawl_tick(s0, jnp.zeros(5), jnp.int32(0))
+    s1, out = crawl_tick(s0, jnp.zeros(5), HOLD_ZERO)
     assert np.isfinite(out.reward) and abs(float(out.reward)) < 1e-3
     assert not (out.terminal or out.truncated or out.diverged)
     assert int(s1.k) == 25
     np.testing.assert_array_equal(np.asarray(rewards.touching(s1.filt)), [False, False, True, True])
-    s2, out2 = crawl_tick(s1, jnp.full(5, 0.1, jnp.float32), jnp.int32(1))
+    s2, out2 = crawl_tick(s1, jnp.full(5, 0.1, jnp.float32), FREE)
     assert crawl_tick._cache_size() == 1  # reset's state and the step's state look alike
     assert np.isfinite(out2.reward) and int(s2.k) == 50
 
     # the return cutoff (≤ −40, including this tick) is a terminal event; not a truncation
-    _, out = crawl_tick(s1._replace(ret=jnp.float32(-45.0)), jnp.zeros(5), jnp.int32(0))
+    _, out = crawl_tick(s1._replace(ret=jnp.float32(-45.0)), jnp.zeros(5), HOLD_ZERO)
     assert out.terminal and not out.truncated
-    _, out = crawl_tick(s1._replace(ret=jnp.float32(-30.0)), jnp.zeros(5), jnp.int32(0))
+    _, out = crawl_tick(s1._replace(ret=jnp.float32(-30.0)), jnp.zeros(5), HOLD_ZERO)
     assert not out.terminal
     # the time limit (100,000 physics steps) is a truncation, raised in the tick that reaches it
-    _, out = crawl_tick(s1._replace(k=jnp.int32(100_000 - 10)), jnp.zeros(5), jnp.int32(0))
+    _, out = crawl_tick(s1._replace(k=jnp.int32(100_000 - 10)), jnp.zeros(5), HOLD_ZERO)
     assert out.truncated and not out.terminal
-    _, out = crawl_tick(s1._replace(k=jnp.int32(100_000 - 30)), jnp.zeros(5), jnp.int32(0))
+    _, out = crawl_tick(s1._replace(k=jnp.int32(100_000 - 30)), jnp.zeros(5), HOLD_ZERO)
     assert not out.truncated
 
 
@@ -562,9 +563,9 @@ def test_divergence_is_flagged_and_contained(crawl_paper, crawl_tick):
     s0 = crawl_paper.reset(None)
     for bad in (jnp.nan, 2e3):  # NaN, and a runaway (finite) velocity
         s = s0._replace(data=s0.data.replace(qvel=s0.data.qvel.at[8].set(bad)))
-        s1, out = crawl_tick(s, jnp.zeros(5), jnp.int32(0))
+        s1, out = crawl_tick(s, jnp.zeros(5), HOLD_ZERO)
         assert out.diverged and np.isfinite(out.reward) and not out.terminal
-        s2, out2 = crawl_tick(s1, jnp.zeros(5), jnp.int32(0))  # restarted physics, flag latched
+        s2, out2 = crawl_tick(s1, jnp.zeros(5), HOLD_ZERO)  # restarted physics, flag latched
         assert out2.diverged and float(out2.reward) == 0.0
         assert np.isfinite(np.asarray(s2.data.qpos)).all()
         assert np.isfinite(np.asarray(s2.data.qvel)).all()
@@ -577,17 +578,17 @@ def test_jump_tick_skyai(jump_skyai, skyai_jump_tick):
     is_jumped, stationary) is terminal; an upward-moving airborne robot earns r_jp > 0."""
     task = jump_skyai
     s0 = task.reset(None)
-    s1, out = skyai_jump_tick(s0, jnp.zeros(5), jnp.int32(1))
+    s1, out = skyai_jump_tick(s0, jnp.zeros(5), FREE)
     assert np.isfinite(out.reward) and not (out.terminal or out.truncated or out.diverged)
     assert abs(float(out.reward)) < 1e-6  # skyai step cost 0.1·‖u‖·δt² is negligible
     assert not bool(s1.is_jumped)
 
-    _, out = skyai_jump_tick(s0._replace(is_jumped=jnp.bool_(True)), jnp.zeros(5), jnp.int32(1))
+    _, out = skyai_jump_tick(s0._replace(is_jumped=jnp.bool_(True)), jnp.zeros(5), FREE)
     assert out.terminal  # landed
 
     # 5 cm above the floor, moving up at 1 m/s: feet off, ċ1z > 0, c1z > 0.75·c1z(0)
     data = s0.data.replace(qpos=s0.data.qpos.at[2].add(0.05), qvel=s0.data.qvel.at[2].set(1.0))
-    s2, out = skyai_jump_tick(s0._replace(data=data), jnp.zeros(5), jnp.int32(1))
+    s2, out = skyai_jump_tick(s0._replace(data=data), jnp.zeros(5), FREE)
     c1z = 0.30837 + 0.05
     assert bool(s2.is_jumped) and not out.terminal
     np.testing.assert_allclose(float(out.reward), 25 * 100 * c1z * DT, rtol=0.02)
@@ -626,7 +627,7 @@ def test_neck_step_skyai():
 def test_crawl_tick_skyai():
     task = env.make_task(humanoid_config("crawl", "skyai"))
     assert task.max_episode_steps == 4000
-    s, out = jax.jit(task.step)(task.reset(None), jnp.zeros(5), jnp.int32(1))
+    s, out = jax.jit(task.step)(task.reset(None), jnp.zeros(5), FREE)
     assert np.isfinite(out.reward) and not (out.terminal or out.truncated or out.diverged)
 
 
@@ -638,7 +639,7 @@ def test_standing_hold_skyai(jump_skyai):
 
     def run(s):
         def body(s, _):
-            s, out = task.step(s, jnp.zeros(5), jnp.int32(0))
+            s, out = task.step(s, jnp.zeros(5), HOLD_ZERO)
             return s, out.terminal
         return jax.lax.scan(body, s, None, length=200)
 

@@ -21,7 +21,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from dcob_jax.environment import StepFlags  # noqa: E402
+from dcob_jax.environment import NO_FLAGS, StepFlags  # noqa: E402
 from dcob_jax.humanoid import env, model as hm, native, rewards  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 
@@ -313,9 +313,9 @@ def test_native_divergence_is_flagged_and_contained(tmp_path, monkeypatch):
         qvel[8] = bad
         s = s0._replace(data=s0.data._replace(
             bits=jnp.asarray(native.with_physics(m, s0.data.bits, qvel=qvel))))
-        s1, out = step(s, jnp.zeros(5), jnp.int32(0))
+        s1, out = step(s, jnp.zeros(5), NO_FLAGS)
         assert out.diverged and np.isfinite(out.reward) and not out.terminal
-        s2, out2 = step(s1, jnp.zeros(5), jnp.int32(0))
+        s2, out2 = step(s1, jnp.zeros(5), NO_FLAGS)
         assert out2.diverged and float(out2.reward) == 0.0
         assert np.isfinite(np.asarray(s2.data.qpos)).all()
 
@@ -325,9 +325,9 @@ def test_native_vmap_equals_loop():
     s0 = task.reset(None)
     step = jax.jit(jax.vmap(task.step, in_axes=(None, 0, None)))
     refs = jnp.asarray(_REFS[:3])
-    s_b, out_b = step(s0, refs, jnp.int32(0))
+    s_b, out_b = step(s0, refs, NO_FLAGS)
     for i in range(3):
-        s_i, out_i = jax.jit(task.step)(s0, refs[i], jnp.int32(0))
+        s_i, out_i = jax.jit(task.step)(s0, refs[i], NO_FLAGS)
         np.testing.assert_array_equal(np.asarray(s_b.data.bits[i]), np.asarray(s_i.data.bits))
         assert float(out_b.reward[i]) == float(out_i.reward)
 

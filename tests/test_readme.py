@@ -6,6 +6,7 @@ names; a command whose --out is a shipped folder under docs/ writes the files sh
 sibling set), and none writes replay outputs into a folder of committed figures; and the command
 blocks name all four commands. Written against whatever README.md is there."""
 
+import contextlib
 import os
 import re
 import shlex
@@ -179,6 +180,22 @@ def _small(argv, work, k: int) -> list[str] | None:
     return [prog] + args
 
 
+@contextlib.contextmanager
+def _affinity_kept():
+    """Give back this process's CPU affinity (every thread's, as ``pin_cpus`` sets it) after a
+    command that ran in it."""
+    if not hasattr(os, "sched_getaffinity"):
+        yield
+        return
+    cpus = os.sched_getaffinity(0)
+    try:
+        yield
+    finally:
+        for tid in [int(t) for t in os.listdir("/proc/self/task")]:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(tid, cpus)
+
+
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     return str(tmp_path_factory.mktemp("readme"))
@@ -195,7 +212,8 @@ def test_readme_command_blocks_run_small_and_write_what_the_readme_names(where, 
         return  # parsed above; too large for a CPU test
     if argv[0] != "dcob-nav":
         pytest.importorskip("mujoco")
-    code = _main(small[0])(small[1:])
+    with _affinity_kept():  # a block with --cpus pins this process; the next blocks need it free
+        code = _main(small[0])(small[1:])
     err = capsys.readouterr().err
     assert code == 0, f"README.md: `{' '.join(argv)}` (small: {' '.join(small)}): exit {code}: {err[-600:]}"
     out = _value(argv, "--out")

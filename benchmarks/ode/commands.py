@@ -91,7 +91,7 @@ def greedy_targets(theta_file: str, seed: int, set_name: str = "DCOB", bf: str |
     from dcob_jax.humanoid import env as henv
     from dcob_jax.humanoid import model as hm
     from dcob_jax.humanoid import native
-    from dcob_jax.humanoid.replay import _basis, check_theta, greedy_action
+    from dcob_jax.humanoid.replay import humanoid_basis, check_theta, greedy_action
     from dcob_jax.learner import q_lambda
     from dcob_jax.ngnet import features, to_device
     from dcob_jax.results.learners import config_from_dict, load_theta, select_learner
@@ -100,7 +100,7 @@ def greedy_targets(theta_file: str, seed: int, set_name: str = "DCOB", bf: str |
     w = select_learner(saved, action_set=set_name, seed=seed)
     if cfg is None:
         cfg = config_from_dict(saved.config)
-    basis = _basis(bf or default_humanoid_bf(cfg.preset))
+    basis = humanoid_basis(bf or default_humanoid_bf(cfg.preset))
     specs = humanoid_action_sets([set_name], cfg)
     n_act = asets.num_actions(specs[0], basis.num_units)
     task = henv.make_task(cfg, None, backend="native")

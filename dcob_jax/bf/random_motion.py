@@ -32,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import dcob
+from dcob_jax.environment import NO_FLAGS
 
 if TYPE_CHECKING:
     from dcob_jax.humanoid.config import HumanoidConfig
@@ -91,7 +92,7 @@ def make_episode(task, cfg: HumanoidConfig, ticks: int, joint_lo, joint_hi):
             ref = jnp.where(move.i < move.n_move, dcob.reference(move.coef, t, move.t_end),
                             move.target)
             env = task.begin_action(env)  # no falling-penalty bookkeeping across moves
-            env, out = task.step(env, ref, jnp.zeros((), jnp.int32))
+            env, out = task.step(env, ref, NO_FLAGS)
             return (env, move._replace(i=move.i + 1)), (x, ref, out.diverged)
 
         (env, _), (xs, us, div) = jax.lax.scan(tick, (env, move), jax.random.split(key, ticks))

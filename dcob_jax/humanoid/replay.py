@@ -136,7 +136,8 @@ def greedy_action(q, valid):
     return jnp.argmax(jnp.where(valid, q, -jnp.inf)).astype(jnp.int32)
 
 
-def _basis(bf) -> BasisSet:
+def humanoid_basis(bf) -> BasisSet:
+    """The 21-D basis set of a ``.dat`` path (a BasisSet is returned as it is)."""
     if isinstance(bf, BasisSet):
         return bf
     from dcob_jax.ngnet_file import load_ngnet
@@ -161,7 +162,7 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
 
     if greedy is False and (tau is None or not tau > 0):
         raise ValueError(f"tau: {tau!r}; Boltzmann replay (greedy=False) needs a temperature > 0")
-    basis = _basis(bf)
+    basis = humanoid_basis(bf)
     specs = humanoid_action_sets([action_set], cfg)
     n_act = asets.num_actions(specs[0], basis.num_units)
     task = henv.make_task(cfg, phys, backend=backend)
