@@ -25,6 +25,15 @@ from dcob_jax.runner.experiment import (DECISIONS, Experiment, check_episodes_in
 FIG4_ACTION_SETS = ("DCOB", "R3", "R4", "R6", "R8", "R16", "R32", "R64")
 
 
+def recorded_path(path: str) -> str:
+    """A file's path as run metadata records it: relative to the working directory where the file
+    lies inside it (a checkout's files, the shipped sets), else absolute. Identity is the file's
+    SHA-256, so the path is left out of a run's fingerprint."""
+    full = os.path.abspath(path)
+    rel = os.path.relpath(full)
+    return full if rel.startswith("..") else rel
+
+
 def load_basis(source: str | BasisSet, *, dim: int) -> tuple[BasisSet, dict]:
     """A basis set from a source: 'grid:<seed>' (the jittered 8×8 grid), a path to an NGnet
     ``.dat`` file, or a BasisSet. Returns the set and a description for the run's metadata."""
@@ -55,7 +64,7 @@ def load_basis(source: str | BasisSet, *, dim: int) -> tuple[BasisSet, dict]:
             raise
         raise ValueError(f"bf_file: not an NGnet .dat file: {e}") from None
     digest = file_sha256(source)
-    return units.basis_set(name=source), dict(kind="file", path=os.path.abspath(source),
+    return units.basis_set(name=source), dict(kind="file", path=recorded_path(source),
                                               sha256=digest, units=units.num_units)
 
 

@@ -1,5 +1,6 @@
 """The humanoid through the same runner as navigation: a short crawl run of every action set."""
 
+import os
 import numpy as np
 import pytest
 
@@ -40,6 +41,9 @@ def test_default_bf_is_the_shipped_202_unit_set():
     exp = humanoid_experiment("jump", seeds=1, episodes=1, action_sets=["DCOB"])
     assert exp.program.num_features == 202 and exp.bundle.num_actions == (606,)
     assert exp.metadata["bf"]["kind"] == "file" and exp.metadata["bf"]["units"] == 202
+    # a checkout's file is recorded relative to the working directory, not as this machine's path
+    path = exp.metadata["bf"]["path"]
+    assert not os.path.isabs(path) or not path.startswith(os.getcwd() + os.sep)
 
 
 def test_bad_humanoid_input():
