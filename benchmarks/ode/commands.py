@@ -86,37 +86,25 @@ def greedy_targets(theta_file: str, seed: int, set_name: str = "DCOB", bf: str |
     import jax.numpy as jnp
 
     from dcob_jax import action_sets as asets
-    from dcob_jax.dcob import nearest_bf_distances
-    from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets
-    from dcob_jax.humanoid import env as henv
+    from dcob_jax.experiments import default_humanoid_bf
     from dcob_jax.humanoid import model as hm
     from dcob_jax.humanoid import native
-    from dcob_jax.humanoid.replay import humanoid_basis, check_theta, greedy_action
+    from dcob_jax.humanoid.replay import action_setup, check_theta, greedy_action
     from dcob_jax.learner import q_lambda
-    from dcob_jax.ngnet import features, to_device
+    from dcob_jax.ngnet import features
     from dcob_jax.results.learners import config_from_dict, load_theta, select_learner
 
     saved = load_theta(theta_file)
     w = select_learner(saved, action_set=set_name, seed=seed)
     if cfg is None:
         cfg = config_from_dict(saved.config)
-    basis = humanoid_basis(bf or default_humanoid_bf(cfg.preset))
-    specs = humanoid_action_sets([set_name], cfg)
-    n_act = asets.num_actions(specs[0], basis.num_units)
-    task = henv.make_task(cfg, None, backend="native")
+    st = action_setup(cfg, set_name, bf or default_humanoid_bf(cfg.preset))
+    task, basis, n_act, statics, bundle = st.task, st.basis, st.num_actions, st.statics, st.bundle
+    params, dev, geom, dtype = st.params, st.dev, st.geom, jnp.float32
     idx = hm.make_indices(native.native_model(cfg), None)
-    d_n = nearest_bf_distances(basis, "l2")
-    statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, "l2", cfg.reference_offset)
-    bundle = asets.build_action_sets(specs, basis, d_n, statics)
-    dtype = jnp.float32
-    params = asets.ActionSetParams(*(
-        jnp.asarray(v[0], dtype) if np.issubdtype(np.asarray(v).dtype, np.floating)
-        else jnp.asarray(v[0]) for v in bundle.params))
-    dev = to_device(basis, dtype)
-    geom = asets.ActionData(dev.mu, jnp.asarray(d_n, dtype), jnp.asarray(bundle.tables, dtype))
     c_p = jnp.asarray(statics.c_p)
     qadr = jnp.asarray(idx.qpos_adr)
-    info = dict(num_actions=n_act, num_bfs=basis.num_units, action_set=specs[0].name)
+    info = dict(num_actions=n_act, num_bfs=basis.num_units, action_set=st.name)
     theta = jnp.asarray(check_theta(saved.learner_theta(w), info))
 
     def decide(env):

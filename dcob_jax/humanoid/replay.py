@@ -145,23 +145,26 @@ def humanoid_basis(bf) -> BasisSet:
     return load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
 
 
-def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "native",
-                greedy: bool = True, tau: float | None = None, phys=None) -> Replayer:
-    """Build the replay of one action set's learners (θ is an argument: one compile serves
-    every learner of the set).
+class ActionSetup(NamedTuple):
+    """One action set of a humanoid run, set up for the learner's decision rule (float32)."""
 
-    ``start(key, theta) -> carry``: the standing pose and the first action, chosen at t = 0;
-    theta (A, K) exactly (see :func:`check_theta`). ``tick(carry) -> (carry, out)``: one 5-ms
-    tick of the current action, then, if the action has run its N ticks and the episode goes
-    on, the next decision at the new state. Both jitted. ``out`` holds qpos after the tick, the
-    reward and events of the tick, ``ended`` (the action ended), ``final`` (the episode ended
-    with it: an end event in it), the new action, its duration and Q value.
-    """
+    task: object
+    basis: BasisSet
+    name: str
+    num_actions: int
+    statics: asets.ActionStatics
+    bundle: asets.ActionSetBundle
+    params: asets.ActionSetParams  # this set's traced parameters
+    dev: BasisSet  # the basis set on the device
+    geom: asets.ActionData
+
+
+def action_setup(cfg: HumanoidConfig, action_set: str, bf, *, backend: str = "native",
+                 phys=None) -> ActionSetup:
+    """The task, basis set and action-set data a saved learner's decisions need."""
     from dcob_jax.experiments import humanoid_action_sets
     from dcob_jax.humanoid import env as henv
 
-    if greedy is False and (tau is None or not tau > 0):
-        raise ValueError(f"tau: {tau!r}; Boltzmann replay (greedy=False) needs a temperature > 0")
     basis = humanoid_basis(bf)
     specs = humanoid_action_sets([action_set], cfg)
     n_act = asets.num_actions(specs[0], basis.num_units)
@@ -175,6 +178,26 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
         else jnp.asarray(v[0]) for v in bundle.params))
     dev = to_device(basis, dtype)
     geom = asets.ActionData(dev.mu, jnp.asarray(d_n, dtype), jnp.asarray(bundle.tables, dtype))
+    return ActionSetup(task, basis, specs[0].name, n_act, statics, bundle, params, dev, geom)
+
+
+def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "native",
+                greedy: bool = True, tau: float | None = None, phys=None) -> Replayer:
+    """Build the replay of one action set's learners (θ is an argument: one compile serves
+    every learner of the set).
+
+    ``start(key, theta) -> carry``: the standing pose and the first action, chosen at t = 0;
+    theta (A, K) exactly (see :func:`check_theta`). ``tick(carry) -> (carry, out)``: one 5-ms
+    tick of the current action, then, if the action has run its N ticks and the episode goes
+    on, the next decision at the new state. Both jitted. ``out`` holds qpos after the tick, the
+    reward and events of the tick, ``ended`` (the action ended), ``final`` (the episode ended
+    with it: an end event in it), the new action, its duration and Q value.
+    """
+    if greedy is False and (tau is None or not tau > 0):
+        raise ValueError(f"tau: {tau!r}; Boltzmann replay (greedy=False) needs a temperature > 0")
+    st = action_setup(cfg, action_set, bf, backend=backend, phys=phys)
+    task, basis, n_act, statics, bundle = st.task, st.basis, st.num_actions, st.statics, st.bundle
+    params, dev, geom, dtype = st.params, st.dev, st.geom, st.dev.mu.dtype
     c_p = jnp.asarray(statics.c_p)
 
     def decide(theta, env, key):
@@ -218,7 +241,7 @@ def make_replay(cfg: HumanoidConfig, *, action_set: str, bf, backend: str = "nat
                    a_next=new.a, n_next=new.plan.n_steps, q_next=new.q_a, x_next=new.x)
         return new, rec
 
-    info = dict(action_set=specs[0].name, num_actions=n_act, num_bfs=basis.num_units,
+    info = dict(action_set=st.name, num_actions=n_act, num_bfs=basis.num_units,
                 backend=backend, greedy=bool(greedy), tau=None if greedy else float(tau),
                 max_action_ticks=bundle.max_steps, tick_s=task.dt,
                 time_limit_ticks=task.max_episode_steps, task_info=task.info)
