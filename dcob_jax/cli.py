@@ -26,7 +26,7 @@ import zipfile
 
 from dcob_jax.cli_common import (Formatter, Parser, UsageError, check_out_dir, compact, cpu_list,
                                  devices_flag, file_stem, import_mjx, int_at_least, out_dir_lock,
-                                 pin_cpus, quiet_warp, run_command, seed_list, usable_cpus)
+                                 pinned_cpus, quiet_warp, run_command, seed_list, usable_cpus)
 
 
 # library parameter names -> the flag a user typed
@@ -349,7 +349,11 @@ def _init_from_parts(args, out: str) -> list | None:
 
 def _humanoid(args) -> int:
     overrides = parse_overrides(args.set)
-    pin_cpus(args.cpus)  # before JAX starts its CPU backend, which sizes its pool to the CPUs
+    with pinned_cpus(args.cpus):  # before JAX starts its CPU backend, which sizes its pool to the CPUs
+        return _humanoid_pinned(args, overrides)
+
+
+def _humanoid_pinned(args, overrides: dict) -> int:
     _cpu_numerics()
     import_mjx()  # a missing extra is one line, before anything else
     from dcob_jax.experiments import (HUMANOID_ACTION_SETS, default_humanoid_bf, humanoid_action_sets,

@@ -185,6 +185,28 @@ def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     os.sched_setaffinity(0, cpus)
 
 
+@contextlib.contextmanager
+def pinned_cpus(cpus: list[int] | None, flag: str = "--cpus"):
+    """``pin_cpus`` for the length of a command run in this process: every thread gets back the
+    CPUs it had when the command ends, by an error or not (a caller in the same process, a test
+    or a notebook, is not left pinned to the command's cores)."""
+    if cpus is None or not hasattr(os, "sched_getaffinity"):
+        pin_cpus(cpus, flag)
+        yield
+        return
+    before = os.sched_getaffinity(0)
+    pin_cpus(cpus, flag)
+    try:
+        yield
+    finally:
+        tids = [0]
+        with contextlib.suppress(OSError):
+            tids = [int(t) for t in os.listdir("/proc/self/task")]
+        for tid in tids:  # the threads started meanwhile (XLA's pool) too
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(tid, before)
+
+
 def file_stem(text: str) -> str:
     seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
     if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:

@@ -205,8 +205,11 @@ def test_humanoid_bad_flags_are_one_line(argv, expected, capsys, monkeypatch):
 
     for mod, fn in ((dcob_jax.experiments, "humanoid_experiment"), (dcob_jax.runner, "run")):
         monkeypatch.setattr(mod, fn, lambda *a, **k: pytest.fail("reached the build or the run"))
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     assert humanoid_main(argv) == 2
     assert expected in _one_error_line(capsys.readouterr().err, "dcob-humanoid")
+    if before is not None:  # a refused command leaves its caller's process where it was
+        assert os.sched_getaffinity(0) == before, "the refused command left this process pinned"
 
 
 HUMANOID_BAD_INPUT = [

@@ -13,6 +13,8 @@ import shlex
 
 import pytest
 
+from dcob_jax.cli_common import cpu_list
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(ROOT, "README.md")
 PROGS = ("dcob-nav", "dcob-humanoid", "dcob-ngnet-em", "dcob-replay")
@@ -169,6 +171,10 @@ def _small(argv, work, k: int) -> list[str] | None:
         args += ["--set", f"{task}_time_limit_s=0.2", "--quiet"]
         if "--episodes-in-flight" in args:
             put("--episodes-in-flight", "1")
+        if "--cpus" in args:  # the README's CPUs are a two-core machine's; run on one this may use
+            cpus = sorted(os.sched_getaffinity(0))
+            want = cpu_list(_value(args, "--cpus"))
+            put("--cpus", ",".join(str(cpus[c % len(cpus)]) for c in want[:len(cpus)]))
     elif prog == "dcob-replay":
         theta = _value(args, "--theta")
         if theta is None or not os.path.isfile(theta):
