@@ -25,7 +25,7 @@ import numpy as np
 
 from benchmarks.common import compile_aot, emit, time_call
 
-from dcob_jax.cli_common import seed_list as parse_seeds
+from dcob_jax.apps.common import seed_list as parse_seeds
 from dcob_jax.experiments import humanoid_experiment
 from dcob_jax.presets import LONG_RUN, humanoid_config
 from dcob_jax.runner import gathered, loop

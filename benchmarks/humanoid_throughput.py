@@ -35,7 +35,8 @@ import numpy as np
 
 from benchmarks.common import compile_aot, emit, time_call
 
-from dcob_jax.cli_common import cpu_list, pin_cpus
+from dcob_jax.apps.common import cpu_list
+from dcob_jax.apps.cpus import pin_cpus
 from dcob_jax.environment import NO_FLAGS
 
 from dcob_jax.presets import humanoid_config

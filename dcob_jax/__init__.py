@@ -23,8 +23,9 @@ CPU reproducibility. On the CPU, XLA forms fused multiply-adds in vectorised loo
 their scalar remainders, so a world's rounding would depend on its position in the batch and on the
 batch size. ``dcob_jax.cpu_batch_invariance()``, called before the first JAX computation, caps
 XLA's CPU instruction set at AVX (no FMA; a few per cent of speed) so that a world's numbers are the
-same alone, in any batch and on any number of host devices. The command-line tools, tests and
-benchmarks call it; importing dcob_jax changes nothing.
+same alone, in any batch and on any number of host devices. The command-line tools
+(``dcob_jax.apps``, the console scripts), tests and benchmarks call it; importing dcob_jax changes
+nothing.
 """
 
 import importlib

@@ -55,8 +55,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.sm --format=csv,n
 python3 -c "import jax; print('jax', jax.__version__, jax.devices())"
 T0=$(date +%s)
 s() { echo "== $* after $(( $(date +%s) - T0 )) s"; }
-NGNET_EM=(python3 -c 'import sys; from dcob_jax.cli import ngnet_em_main; sys.exit(ngnet_em_main(sys.argv[1:]))')
-HUM=(python3 -c 'import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))')
+NGNET_EM=(python3 -c 'import sys; from dcob_jax.apps.ngnet_em import main; sys.exit(main(sys.argv[1:]))')
+HUM=(python3 -c 'import sys; from dcob_jax.apps.humanoid import main; sys.exit(main(sys.argv[1:]))')
 quiet() { grep -v "Failed to import" | cut -c1-${WIDTH:-200}; }  # MJX's warp lines; long JSON lines
 BF=${BF:-dcob_jax/data/humanoid_bf_paper.dat}
 
@@ -67,7 +67,7 @@ bf)
   for preset in "$@"; do
     s "$preset basis set (data on ${ENGINE:-native}, EM on the GPU)"
     timeout ${T_BF:-270} "${NGNET_EM[@]}" --preset "$preset" --seed 0 --episodes ${EPISODES:-256} \
-      --seconds ${SECONDS_PER_EP:-20} --units ${UNITS:-200} --engine ${ENGINE:-native} \
+      --seconds ${SECONDS_PER_EP:-20} --units ${UNITS:-200} --backend ${ENGINE:-native} \
       --threads ${THREADS:-$(nproc)} --no-plots --out runs/bf \
       --save-data "runs/bf/random_motion_${preset}_subsample.npz" > "$OUT/bf_log_$preset.txt" 2>&1
     echo "rc=$?"; grep -v "iteration" "$OUT/bf_log_$preset.txt" | grep -v "Failed to import" | tail -12 | cut -c1-200
@@ -82,7 +82,7 @@ short-runs)
   export XLA_PYTHON_CLIENT_MEM_FRACTION=0.45  # two processes share the card
   for task in crawl jump; do
     timeout ${T_SHORT:-200} "${HUM[@]}" --task $task --bf "$bf" --seeds ${SEEDS:-10} \
-      --episodes ${SHORT_EPISODES:-3} --slots-per-chunk 500 --out "$OUT/short/$task" ${SHORT_SET:-} \
+      --episodes ${SHORT_EPISODES:-3} --ticks-per-chunk 500 --out "$OUT/short/$task" ${SHORT_SET:-} \
       > "$OUT/short_$task.log" 2>&1 &
   done
   wait
@@ -134,7 +134,7 @@ parts)
       for p in $bf_presets; do
         left=$(( deadline - $(date +%s) )); [ $left -gt 30 ] || break
         timeout $left "${NGNET_EM[@]}" --preset $p --seed 0 --episodes ${EPISODES:-256} --seconds ${SECONDS_PER_EP:-20} \
-          --units ${UNITS:-200} --engine ${ENGINE:-native} --threads ${BF_THREADS:-4} --no-plots \
+          --units ${UNITS:-200} --backend ${ENGINE:-native} --threads ${BF_THREADS:-4} --no-plots \
           --out "runs/bf_$p" > "runs/bf_$p/log.txt" 2>&1
       done ) &
   fi
@@ -146,7 +146,7 @@ parts)
     mkdir -p "$dir/s$seeds"
     cpus=(); [ "$pin" = 1 ] && cpus=(--cpus "$cpu-$(( cpu + nt - 1 ))")
     JAX_PLATFORMS=cpu timeout ${T_PART:-585} "${HUM[@]}" --task "$task" --seeds "$seeds" --backend native \
-      --long-run --threads $nt "${cpus[@]}" --slots-per-chunk ${SLOTS:-2000} --max-minutes ${MAX_MINUTES:-8} \
+      --long-run --threads $nt "${cpus[@]}" --ticks-per-chunk ${SLOTS:-2000} --max-minutes ${MAX_MINUTES:-8} \
       --out "$dir/s$seeds" ${PART_ARGS:-} >> "$dir/s$seeds/log.txt" 2>&1 &
     cpu=$(( cpu + nt ))
   done

@@ -52,7 +52,7 @@ def test_default_humanoid_bf_is_the_shipped_set():
 
 
 def test_bad_pipeline_arguments(capsys):
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     assert main(["--episodes", "0"]) == 2
     assert "episodes: got 0" in capsys.readouterr().err
@@ -65,7 +65,7 @@ def test_bad_pipeline_arguments(capsys):
 @pytest.mark.mjx
 def test_pipeline_end_to_end_is_deterministic(tmp_path):
     pytest.importorskip("mujoco")
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     args = ["--episodes", "6", "--seconds", "1.0", "--units", "5", "--max-iter", "20", "--no-plots"]
     assert main(args + ["--out", str(tmp_path / "a")]) == 0
@@ -84,10 +84,10 @@ def test_pipeline_end_to_end_is_deterministic(tmp_path):
 def test_pipeline_on_the_native_engine(tmp_path):
     # the CPU's engine for spec-size data: the same command, the data simulated by C MuJoCo
     pytest.importorskip("mujoco")
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     args = ["--episodes", "6", "--seconds", "1.0", "--units", "5", "--max-iter", "20", "--no-plots",
-            "--engine", "native", "--threads", "2", "--batch", "4"]
+            "--backend", "native", "--threads", "2", "--batch", "4"]
     assert main(args + ["--out", str(tmp_path / "n")]) == 0
     meta = json.loads((tmp_path / "n" / "humanoid_bf_paper.json").read_text())
     assert meta["data"]["engine"] == "native" and meta["data"]["diverged_episodes"] == 0
@@ -102,14 +102,15 @@ def test_interrupted_run_resumes_to_the_same_set(tmp_path, monkeypatch, capsys):
     # stopped in the middle of the EM, the same command reuses the saved data and finishes the
     # fit bit for bit: the same .dat as a run never stopped
     pytest.importorskip("mujoco")
-    from dcob_jax.bf import checkpoint, command
+    from dcob_jax.apps import ngnet_em
+    from dcob_jax.bf import checkpoint
 
     args = ["--episodes", "6", "--seconds", "1.0", "--units", "5", "--max-iter", "20", "--no-plots",
-            "--engine", "native", "--batch", "6"]
-    assert command.main(args + ["--out", str(tmp_path / "a")]) == 0
+            "--engine", "native", "--batch", "6"]  # --engine: the deprecated alias of --backend
+    assert ngnet_em.main(args + ["--out", str(tmp_path / "a")]) == 0
     assert (tmp_path / "a" / "humanoid_bf_paper_data.npz").exists()
     assert not (tmp_path / "a" / "humanoid_bf_paper.ckpt.npz").exists()
-    monkeypatch.setattr(command, "SAVE_EVERY_S", 0.0)
+    monkeypatch.setattr(ngnet_em, "SAVE_EVERY_S", 0.0)
     save, calls = checkpoint.save_fit_state, []
 
     def save_then_stop(*a, **k):
@@ -121,12 +122,12 @@ def test_interrupted_run_resumes_to_the_same_set(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(checkpoint, "save_fit_state", save_then_stop)
     out_b = tmp_path / "b"
     capsys.readouterr()
-    assert command.main(args + ["--out", str(out_b)]) == 130
+    assert ngnet_em.main(args + ["--out", str(out_b)]) == 130
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "resumes the fit from" in err and "EM phase 0, saved after its iteration 3" in err, err
     assert not (out_b / "humanoid_bf_paper.dat").exists()
     monkeypatch.setattr(checkpoint, "save_fit_state", save)
-    assert command.main(args + ["--out", str(out_b)]) == 0
+    assert ngnet_em.main(args + ["--out", str(out_b)]) == 0
     err = capsys.readouterr().err
     assert "[data] reusing" in err and "resuming EM phase 0 after 3 iterations" in err
     ma = json.loads((tmp_path / "a" / "humanoid_bf_paper.json").read_text())
@@ -136,7 +137,7 @@ def test_interrupted_run_resumes_to_the_same_set(tmp_path, monkeypatch, capsys):
     assert mb["data_reused"] and len(mb["resumed"]) == 1 and mb["resumed"][0]["iteration"] == 3
     assert not (out_b / "humanoid_bf_paper.ckpt.npz").exists()
     # the set exists now: a rerun needs --force, and then refits the same data from the start
-    assert command.main(args + ["--out", str(out_b)]) == 2
+    assert ngnet_em.main(args + ["--out", str(out_b)]) == 2
 
 
 # --------------------------------------------------------------------------------------------
@@ -168,10 +169,12 @@ def _one_error_line(capsys, flag: str) -> str:
 
 
 def test_help_shows_every_default_one_line_per_option():
-    from dcob_jax.bf.command import build_parser
+    from dcob_jax.apps.ngnet_em import build_parser
 
     p = build_parser()
     text = p.format_help()
+    from dcob_jax.apps.common import DeprecatedAlias
+
     options = [a for a in p._actions if a.option_strings and a.dest != "help"]
     lines = text.splitlines()
     start = next(i for i, s in enumerate(lines) if s.startswith("options"))
@@ -180,11 +183,12 @@ def test_help_shows_every_default_one_line_per_option():
     for a in options:
         line = next(s for s in body if s.lstrip().startswith(a.option_strings[0] + " ")
                     or s.strip().startswith(a.option_strings[0]))
-        assert "(default" in line, line
+        old = isinstance(a, DeprecatedAlias)
+        assert ("(deprecated alias of --backend)" if old else "(default") in line, line
 
 
 def test_default_output_is_runs_bf_never_the_shipped_data():
-    from dcob_jax.bf.command import build_parser
+    from dcob_jax.apps.ngnet_em import build_parser
 
     out = build_parser().parse_args([]).out
     assert pathlib.Path(out) == pathlib.Path("runs") / "bf"
@@ -193,8 +197,8 @@ def test_default_output_is_runs_bf_never_the_shipped_data():
 
 def _modules_after_help(code_prefix: str) -> set:
     code = code_prefix + (
-        "from dcob_jax.bf import command\n"
-        "try:\n    command.main(['--help'])\nexcept SystemExit:\n    pass\n"
+        "from dcob_jax.apps import ngnet_em\n"
+        "try:\n    ngnet_em.main(['--help'])\nexcept SystemExit:\n    pass\n"
         "print('MODULES', *sorted(m for m in ('jax', 'mujoco', 'numpy') if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
@@ -205,7 +209,7 @@ def _modules_after_help(code_prefix: str) -> set:
 
 
 def test_help_imports_neither_jax_nor_mujoco():
-    # The command module and the bf package alone (dcob_jax/__init__ is not the command's).
+    # The command's modules alone (dcob_jax/__init__ is not the command's).
     stub = ("import sys, types\n"
             f"pkg = types.ModuleType('dcob_jax'); pkg.__path__ = [{str(ROOT / 'dcob_jax')!r}]\n"
             "sys.modules['dcob_jax'] = pkg\n")
@@ -217,8 +221,8 @@ def test_command_caps_the_cpu_isa_before_any_jax_work():
     # keeps it now that the import no longer does (numerics.cpu_batch_invariance).
     code = ("import os, sys\n"
             "os.environ.pop('XLA_FLAGS', None); os.environ.pop('DCOB_JAX_CPU_FMA', None)\n"
-            "from dcob_jax.bf import command\n"
-            "assert command.main(['--batch', '0']) == 2\n"
+            "from dcob_jax.apps import ngnet_em\n"
+            "assert ngnet_em.main(['--batch', '0']) == 2\n"
             "print('FLAGS', os.environ.get('XLA_FLAGS', ''))\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                          env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
@@ -227,7 +231,7 @@ def test_command_caps_the_cpu_isa_before_any_jax_work():
 
 
 def test_console_script_help_imports_no_jax():
-    assert "jax" not in _modules_after_help("import sys\nfrom dcob_jax.cli import ngnet_em_main\n")
+    assert "jax" not in _modules_after_help("import sys\nfrom dcob_jax.apps.ngnet_em import main\n")
 
 
 @pytest.mark.parametrize("args,flag", [
@@ -239,7 +243,8 @@ def test_console_script_help_imports_no_jax():
     (["--max-iter", "0"], "--max-iter: got 0"),
     (["--chunk-size", "0"], "--chunk-size: got 0"),
     (["--save-max", "0"], "--save-max: got 0"),
-    (["--engine", "ode"], "--engine: got 'ode'"),
+    (["--backend", "ode"], "--backend: got 'ode'; allowed values are mjx, native"),
+    (["--engine", "ode"], "--backend: got 'ode'"),  # the deprecated alias
     (["--threads", "0"], "--threads: got 0"),
     (["--seed", "-1"], "--seed: got -1"),
     (["--seconds", "0.001"], "--seconds: got 0.001"),
@@ -248,7 +253,7 @@ def test_console_script_help_imports_no_jax():
     (["--episodes", "8", "--seconds", "1", "--units", "15"], "--units: got 15"),
 ])
 def test_bad_flags_fail_before_simulating(no_simulation, capsys, args, flag):
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     assert main(args) == 2
     line = _one_error_line(capsys, flag)
@@ -258,7 +263,8 @@ def test_bad_flags_fail_before_simulating(no_simulation, capsys, args, flag):
 
 def test_units_bound_is_the_datas():
     # 8 episodes × 200 ticks, every 2nd kept, 1 held out: 700 training samples → 14 units of 50.
-    from dcob_jax.bf.command import build_parser, check_data_size
+    from dcob_jax.apps.ngnet_em import build_parser
+    from dcob_jax.apps.ngnet_em_checks import check_data_size
 
     check_data_size(build_parser().parse_args("--episodes 8 --seconds 1 --units 14".split()))
 
@@ -266,7 +272,8 @@ def test_units_bound_is_the_datas():
 @pytest.mark.parametrize("episodes,ticks,keep_every,val_fraction",
                          [(8, 200, 2, 0.1), (5, 7, 3, 0.3), (2, 1, 1, 0.5), (256, 4000, 2, 0.1)])
 def test_planned_samples_match_the_samples(episodes, ticks, keep_every, val_fraction):
-    from dcob_jax.bf.command import build_parser, planned_training_samples
+    from dcob_jax.apps.ngnet_em import build_parser
+    from dcob_jax.apps.ngnet_em_checks import planned_training_samples
     from dcob_jax.bf.random_motion import to_samples
 
     xs = np.zeros((episodes, ticks + 1, 21))
@@ -285,14 +292,14 @@ SMALL = ["--episodes", "8", "--seconds", "1", "--units", "4"]
 @pytest.fixture
 def checked_only(no_simulation, monkeypatch):
     """As no_simulation, and the MuJoCo check passes (these tests are about the outputs)."""
-    from dcob_jax.bf import command
+    from dcob_jax.apps import ngnet_em_checks
 
-    monkeypatch.setattr(command, "check_simulator", lambda: None)
+    monkeypatch.setattr(ngnet_em_checks, "check_simulator", lambda: None)
     return no_simulation
 
 
 def test_refuses_to_overwrite_a_set_without_force(checked_only, capsys):
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     out = checked_only / "sets"
     out.mkdir()
@@ -308,7 +315,7 @@ def test_what_an_earlier_run_left_must_match_or_be_discarded(checked_only, capsy
     # saved data or an EM checkpoint made with other settings is an error naming the flag,
     # found before anything is simulated; --no-resume starts over
     from dcob_jax.bf.checkpoint import save_motion_data
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
     from dcob_jax.bf.random_motion import MotionData
 
     out = checked_only / "o"
@@ -338,10 +345,16 @@ def test_what_an_earlier_run_left_must_match_or_be_discarded(checked_only, capsy
     (out / "humanoid_bf_paper.ckpt.npz").write_bytes(b"not a checkpoint")
     assert main(SMALL + ["--out", str(out)]) == 2
     assert "cannot be read" in _one_error_line(capsys, "--out: ")
+    # the files keep the key "engine"; the flag that differs is named as it is now
+    (out / "humanoid_bf_paper.ckpt.npz").unlink()
+    save_motion_data(str(out / "humanoid_bf_paper_data.npz"), data,
+                     {"identity": dict(ident, seconds=1.0, engine="native"), "info": {}})
+    assert main(SMALL + ["--out", str(out)]) == 2
+    assert "(--backend 'native' there, 'mjx' now)" in _one_error_line(capsys, "--out: ")
 
 
 def test_out_is_a_file_or_under_a_file(checked_only, capsys):
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     f = checked_only / "afile"
     f.write_text("x")
@@ -354,19 +367,19 @@ def test_out_is_a_file_or_under_a_file(checked_only, capsys):
 
 
 def test_out_not_writable(checked_only, capsys, monkeypatch):
-    from dcob_jax.bf import command
+    from dcob_jax.apps import ngnet_em, ngnet_em_checks
 
     def read_only_fs(folder):
         raise OSError(30, "Read-only file system")
 
-    monkeypatch.setattr(command, "probe_writable", read_only_fs)
-    assert command.main(SMALL + ["--out", str(checked_only / "ro")]) == 2
+    monkeypatch.setattr(ngnet_em_checks, "probe_writable", read_only_fs)
+    assert ngnet_em.main(SMALL + ["--out", str(checked_only / "ro")]) == 2
     assert "Read-only file system" in _one_error_line(capsys, "--out: cannot write")
 
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root can write anywhere")
 def test_out_read_only_folder(checked_only, capsys):
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     ro = checked_only / "ro"
     ro.mkdir()
@@ -379,7 +392,7 @@ def test_out_read_only_folder(checked_only, capsys):
 
 
 def test_missing_mujoco_names_the_extra(no_simulation, capsys, monkeypatch):
-    from dcob_jax.bf.command import main
+    from dcob_jax.apps.ngnet_em import main
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # `import mujoco` now fails
     assert main(SMALL + ["--out", str(no_simulation / "o")]) == 2
@@ -388,13 +401,14 @@ def test_missing_mujoco_names_the_extra(no_simulation, capsys, monkeypatch):
 
 
 def test_interrupt_is_one_line_and_exit_130(checked_only, capsys, monkeypatch):
-    from dcob_jax.bf import command, random_motion
+    from dcob_jax.apps import ngnet_em
+    from dcob_jax.bf import random_motion
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(random_motion, "generate_data", interrupted)
-    assert command.main(SMALL + ["--out", str(checked_only / "o")]) == 130
+    assert ngnet_em.main(SMALL + ["--out", str(checked_only / "o")]) == 130
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "interrupted" in err[0] and "Traceback" not in err[0]
 

@@ -12,8 +12,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from dcob_jax import cli, cli_common
-from dcob_jax.cli import humanoid_main, nav_main
+from dcob_jax.apps import common, nav, out_folder
+from dcob_jax.apps.humanoid import main as humanoid_main
+from dcob_jax.apps.nav import main as nav_main
 from dcob_jax.results import load_result
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -55,10 +56,20 @@ def test_nav_command_end_to_end(tmp_path, capsys):
 def test_nav_return_bounds_hold_the_returns():
     from dcob_jax.presets import nav_config
 
-    lo, hi = cli.nav_return_bounds(nav_config("paper"))
+    lo, hi = nav.nav_return_bounds(nav_config("paper"))
     assert hi == 1.0 and -0.5 - 0.3 < lo < -0.5  # 25 · 0.03² · 0.01 per step over 12 s: 0.27
-    lo_s, _ = cli.nav_return_bounds(nav_config("skyai"))  # 100 s time limit
+    lo_s, _ = nav.nav_return_bounds(nav_config("skyai"))  # 100 s time limit
     assert lo_s < lo
+
+
+@pytest.mark.parametrize("module", ["nav", "humanoid"])
+def test_slots_per_chunk_is_a_deprecated_alias_of_ticks_per_chunk(module):
+    import importlib
+
+    parser = importlib.import_module(f"dcob_jax.apps.{module}").build_parser()
+    assert parser.parse_args([]).ticks_per_chunk == 2000
+    assert parser.parse_args(["--ticks-per-chunk", "7"]).ticks_per_chunk == 7
+    assert parser.parse_args(["--slots-per-chunk", "7"]).ticks_per_chunk == 7  # old commands
 
 
 @pytest.fixture
@@ -72,7 +83,8 @@ NAV_BAD = [
     (["--seeds", "0"], "--seeds: got 0"),
     (["--seeds", "many"], "--seeds: got 'many'"),
     (["--episodes", "-3"], "--episodes: got -3"),
-    (["--slots-per-chunk", "0"], "--slots-per-chunk: got 0"),
+    (["--ticks-per-chunk", "0"], "--ticks-per-chunk: got 0"),
+    (["--slots-per-chunk", "0"], "--ticks-per-chunk: got 0"),  # the deprecated alias
     (["--smooth", "-1"], "--smooth: got -1"),
     (["--name", "a/b"], "--name: got 'a/b'"),
     (["--name", ""], "--name: got ''"),
@@ -168,7 +180,8 @@ HUMANOID_BAD_ARGS = [  # found by the parser, before MuJoCo is imported
     (["--task", "walk"], "--task: got 'walk'"),
     (["--seeds", "0"], "--seeds: got 0"),
     (["--episodes", "0"], "--episodes: got 0"),
-    (["--slots-per-chunk", "0"], "--slots-per-chunk: got 0"),
+    (["--ticks-per-chunk", "0"], "--ticks-per-chunk: got 0"),
+    (["--slots-per-chunk", "x"], "--ticks-per-chunk: got 'x'"),  # the deprecated alias
     (["--smooth", "-1"], "--smooth: got -1"),
     (["--devices", "foo"], "--devices: got 'foo'"),
     (["--episodes-in-flight", "0"], "--episodes-in-flight: got 0"),
@@ -267,8 +280,8 @@ class Block(importlib.abc.MetaPathFinder):  # as if the module were not installe
             raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
 
 sys.meta_path.insert(0, Block())
-from dcob_jax.cli import humanoid_main
-sys.exit(humanoid_main(["--seeds", "1", "--episodes", "1"]))
+from dcob_jax.apps.humanoid import main
+sys.exit(main(["--seeds", "1", "--episodes", "1"]))
 """
 
 
@@ -283,7 +296,7 @@ def test_missing_mjx_extra_is_one_line_naming_it(missing):
 HELP = """
 import sys, time
 t = time.perf_counter()
-from dcob_jax.cli import {main}
+from dcob_jax.apps.{module} import main as {main}
 try:
     {main}(["--help"])
 finally:
@@ -293,12 +306,12 @@ finally:
 
 @pytest.mark.parametrize("main, defaults", [
     ("nav_main", ["(default: 25)", "(default: 1000)", "(default: runs/nav)", "(default: 2000)",
-                  "(default: grid:0)", "(default: 10)"]),
+                  "(default: grid:0)", "(default: 10)", "(deprecated alias of --ticks-per-chunk)"]),
     ("humanoid_main", ["(default: 10)", "(default: crawl 2000, jump 5000)", "(default: runs/<task>)",
-                       "(default: 20)", "(default: crawl)"]),
+                       "(default: 20)", "(default: crawl)", "(deprecated alias of --ticks-per-chunk)"]),
 ])
 def test_help_is_fast_shows_defaults_one_line_per_option(main, defaults):
-    p = _python(HELP.format(main=main), timeout=60)
+    p = _python(HELP.format(main=main, module=main.removesuffix("_main")), timeout=60)
     assert p.returncode == 0, p.stderr
     text, last = p.stdout.rsplit("\n", 2)[0], p.stdout.strip().splitlines()[-1]
     assert last.startswith("no jax"), last
@@ -311,7 +324,7 @@ def test_help_is_fast_shows_defaults_one_line_per_option(main, defaults):
 
 PIN = """
 import json, os
-from dcob_jax.cli_common import pin_cpus
+from dcob_jax.apps.cpus import pin_cpus
 cpu = min(os.sched_getaffinity(0))
 pin_cpus([cpu])
 import jax.numpy as jnp
@@ -335,7 +348,7 @@ def test_pinning_confines_every_thread_and_narrows_the_xla_pool():
 
 
 def test_quiet_warp_swallows_only_the_warp_lines(capsys):
-    with cli_common.quiet_warp():
+    with common.quiet_warp():
         print("Failed to import warp: No module named 'warp'")
         print("Failed to import mujoco_warp: No module named 'warp'")
         print("something else")
@@ -345,7 +358,7 @@ def test_quiet_warp_swallows_only_the_warp_lines(capsys):
 @pytest.mark.mjx
 def test_mjx_import_prints_no_warp_lines():
     p = _python("""
-        from dcob_jax.cli_common import import_mjx
+        from dcob_jax.apps.common import import_mjx
         import_mjx()
         import mujoco.mjx
         print("done")
@@ -360,8 +373,8 @@ def test_real_sigint_ends_with_one_line_and_the_same_command_resumes(tmp_path):
     import time
 
     out = tmp_path / "nav"
-    code = (f"import sys; from dcob_jax.cli import nav_main; sys.exit(nav_main(['--seeds', '2', "
-            f"'--episodes', '300', '--action-sets', 'DCOB', '--slots-per-chunk', '200', '--quiet', "
+    code = (f"import sys; from dcob_jax.apps.nav import main; sys.exit(main(['--seeds', '2', "
+            f"'--episodes', '300', '--action-sets', 'DCOB', '--ticks-per-chunk', '200', '--quiet', "
             f"'--out', {str(out)!r}]))")
     env = dict(os.environ, PYTHONPATH=ROOT)
     p = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=ROOT, text=True,
@@ -392,7 +405,7 @@ def test_a_run_pinned_to_one_cpu_has_the_numbers_of_an_unpinned_run(tmp_path):
     pytest.importorskip("mujoco")
     argv = ["--task", "crawl", "--seeds", "1", "--episodes", "4", "--backend", "native",
             "--long-run", "--threads", "1", "--quiet"]
-    code = "import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main({}))"
+    code = "import sys; from dcob_jax.apps.humanoid import main; sys.exit(main({}))"
     for name, extra in (("free", []), ("pinned", ["--cpus", str(min(os.sched_getaffinity(0)))])):
         p = _python(code.format(argv + extra + ["--out", str(tmp_path / name)]), timeout=900)
         assert p.returncode == 0, p.stderr
@@ -407,16 +420,16 @@ def test_a_second_run_into_the_same_folder_stops_at_once(tmp_path, capsys):
     second stops with one line naming --out and the holder's pid; the lock goes with the run."""
     out = tmp_path / "nav"
     out.mkdir()
-    with cli_common.out_dir_lock(str(out), "nav", "dcob-nav"):
+    with out_folder.out_dir_lock(str(out), "nav", "dcob-nav"):
         assert nav_main(["--seeds", "1", "--episodes", "2", "--out", str(out), "--quiet"]) == 2
         line = _one_error_line(capsys.readouterr().err, "dcob-nav")
         assert f"--out: another dcob-nav run (pid {os.getpid()}) is writing nav results" in line
-        with cli_common.out_dir_lock(str(out), "other", "dcob-nav"):  # another name: its own lock
+        with out_folder.out_dir_lock(str(out), "other", "dcob-nav"):  # another name: its own lock
             pass
     assert nav_main(["--seeds", "1", "--episodes", "2", "--out", str(out), "--quiet"]) == 0
     capsys.readouterr()
     p = _python(f"""
-        from dcob_jax.cli_common import out_dir_lock, UsageError
+        from dcob_jax.apps.out_folder import out_dir_lock
         with out_dir_lock({str(out)!r}, "nav", "dcob-nav"):
             print("held")
         """)

@@ -10,13 +10,12 @@ import textwrap
 
 import pytest
 
-from dcob_jax.cli import humanoid_main, nav_main, ngnet_em_main
-from dcob_jax.cli_common import UsageError
-from dcob_jax.humanoid import replay_cli
+from dcob_jax.apps import humanoid, nav, ngnet_em, replay
+from dcob_jax.apps.common import UsageError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MAINS = {"dcob-nav": nav_main, "dcob-humanoid": humanoid_main, "dcob-ngnet-em": ngnet_em_main,
-         "dcob-replay": replay_cli.main}
+APPS = {"dcob-nav": nav, "dcob-humanoid": humanoid, "dcob-ngnet-em": ngnet_em, "dcob-replay": replay}
+MAINS = {prog: app.main for prog, app in APPS.items()}
 # what each command needs besides the bad input (dcob-replay: something to replay)
 BASE = {"dcob-nav": [], "dcob-humanoid": [], "dcob-ngnet-em": [], "dcob-replay": ["--theta", "{file}"]}
 AN_INT = {"dcob-nav": "--seeds", "dcob-humanoid": "--episodes", "dcob-ngnet-em": "--seed",
@@ -84,9 +83,7 @@ except SystemExit:
     pass
 print("seconds", time.perf_counter() - t0, "jax" in sys.modules)
 """
-HELPS = [("dcob-nav", "dcob_jax.cli", "nav_main"), ("dcob-humanoid", "dcob_jax.cli", "humanoid_main"),
-         ("dcob-ngnet-em", "dcob_jax.cli", "ngnet_em_main"),
-         ("dcob-replay", "dcob_jax.humanoid.replay_cli", "main")]
+HELPS = [(prog, app.__name__, "main") for prog, app in APPS.items()]
 
 
 @pytest.mark.parametrize("prog, module, fn", HELPS, ids=[h[0] for h in HELPS])
@@ -99,13 +96,7 @@ def test_help_is_under_a_second_without_jax_and_shows_every_default(prog, module
     *text, last = p.stdout.strip().splitlines()
     _, seconds, jax_loaded = last.split()
     assert jax_loaded == "False" and float(seconds) < 1.0, last
-    parser = {"dcob-nav": "_nav_parser", "dcob-humanoid": "_humanoid_parser"}.get(prog)
-    from dcob_jax import cli
-    from dcob_jax.bf import command
-
-    p_obj = (getattr(cli, parser)() if parser else command.build_parser() if prog == "dcob-ngnet-em"
-             else replay_cli._parser())
-    for a in p_obj._actions:
+    for a in APPS[prog].build_parser()._actions:
         if not a.option_strings or a.dest == "help":
             continue
         line = next(ln for ln in text if ln.lstrip().startswith(a.option_strings[0]))
@@ -149,6 +140,6 @@ def test_a_fresh_process_prints_nothing_on_stdout_but_the_documented_output(prog
     ("--out: plain message", "--out: plain message"),
 ])
 def test_user_lines_carry_no_library_advice(msg, want):
-    from dcob_jax.cli_common import one_line
+    from dcob_jax.apps.common import one_line
 
     assert one_line(msg) == want

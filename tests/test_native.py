@@ -482,7 +482,7 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
     for i, seeds in enumerate(([1], [0])):
         runner.run(_native_experiment(seeds=seeds, **kw), out_dir=str(tmp_path / f"p{i}"),
                    name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
-    script = ["-c", "import sys; from dcob_jax.merge_cli import main; sys.exit(main())"]  # dcob-merge
+    script = ["-c", "import sys; from dcob_jax.apps.merge import main; sys.exit(main())"]  # dcob-merge
     out = subprocess.run([sys.executable, *script, "--task", "crawl", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0"), str(tmp_path / "p1")], capture_output=True, text=True)
     assert out.returncode == 0, out.stderr

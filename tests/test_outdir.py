@@ -11,14 +11,15 @@ import shutil
 import numpy as np
 import pytest
 
-from dcob_jax.cli import humanoid_main, nav_main
+from dcob_jax.apps.humanoid import main as humanoid_main
+from dcob_jax.apps.nav import main as nav_main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 NAV = ["--seeds", "1", "--episodes", "2", "--action-sets", "DCOB,R4", "--quiet"]
 TWO = ["--seeds", "2"] + NAV[2:]
 HUMANOID = ["--task", "crawl", "--seeds", "2", "--episodes", "1", "--action-sets", "DCOB",
             "--set", "crawl_time_limit_s=0.2", "--backend", "native", "--long-run",
-            "--slots-per-chunk", "50", "--quiet"]
+            "--ticks-per-chunk", "50", "--quiet"]
 
 
 def _digests(folder) -> dict:

@@ -1,4 +1,4 @@
-"""``dcob-humanoid --parts N`` (dcob_jax.parts): the seeds split into pinned native processes and
+"""``dcob-humanoid --parts N`` (dcob_jax.apps.parts): the seeds split into pinned native processes and
 merged: how the seeds, folders, CPUs and command lines of the parts are made; every bad
 combination is one line naming --parts before anything starts; end to end, the merged figure is
 the one-process run bit for bit and the same command resumes it."""
@@ -9,8 +9,8 @@ import os
 import numpy as np
 import pytest
 
-from dcob_jax import parts as fp
-from dcob_jax.cli import _humanoid_parser, humanoid_main
+from dcob_jax.apps import parts as fp
+from dcob_jax.apps.humanoid import build_parser as humanoid_parser, main as humanoid_main
 from dcob_jax.results import load_result
 
 
@@ -26,14 +26,16 @@ def test_seeds_split_into_contiguous_near_equal_parts():
 
 
 def test_a_part_gets_the_users_flags_as_parsed_and_the_parents_own():
-    p = _humanoid_parser()
+    p = humanoid_parser()
     argv = ["--task", "jump", "--seeds", "0-5", "--episodes", "7", "--set", "gamma=0.9",
             "--set", "lambda_=0.5", "--backend", "native", "--long-run", "--max-minutes", "2.5",
-            "--parts", "3", "--cpus", "0-2", "--threads", "1", "--quiet", "--out", "x"]
+            "--parts", "3", "--cpus", "0-2", "--threads", "1", "--quiet", "--out", "x",
+            "--slots-per-chunk", "500"]
     args = p.parse_args(argv)
     child = fp.child_argv(p, args, seeds="0-1", out="x/parts/s0-1", threads=1, cpus="0")
+    assert "--slots-per-chunk" not in child and "--ticks-per-chunk" in child  # the current name
     again = p.parse_args(child)
-    for dest in ("task", "episodes", "set", "backend", "long_run", "max_minutes"):
+    for dest in ("task", "episodes", "set", "backend", "long_run", "max_minutes", "ticks_per_chunk"):
         assert getattr(again, dest) == getattr(args, dest), dest
     assert (again.seeds, again.out, again.threads, again.cpus) == ([0, 1], "x/parts/s0-1", 1, [0])
     assert again.parts == 1 and not again.quiet  # a part is one process; its log keeps its bar
@@ -75,7 +77,7 @@ def test_bad_parts_are_one_line_before_anything_starts(argv, expected, tmp_path,
 
 ARGS = ["--task", "crawl", "--seeds", "2", "--episodes", "2", "--action-sets", "DCOB,GRID3",
         "--set", "crawl_time_limit_s=0.2", "--backend", "native", "--long-run",
-        "--slots-per-chunk", "100"]
+        "--ticks-per-chunk", "100"]
 
 
 @pytest.mark.mjx
@@ -130,7 +132,7 @@ def test_a_backgrounded_parts_run_stops_on_sigterm_and_keeps_what_was_saved(tmp_
     argv = ARGS[:] + ["--parts", "2", "--out", str(out)]
     argv[argv.index("--episodes") + 1] = "400"
     code = ("import signal, sys; signal.signal(signal.SIGINT, signal.SIG_IGN); "  # as `&` does
-            "from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))")
+            "from dcob_jax.apps.humanoid import main; sys.exit(main(sys.argv[1:]))")
     p = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT, text=True)
     deadline = time.time() + 600
@@ -166,7 +168,7 @@ def test_failed_parts_are_one_line_and_nothing_is_merged(tmp_path, capsys, monke
 @pytest.mark.mjx
 def test_live_parts_of_an_earlier_command_are_named(tmp_path, capsys, monkeypatch):
     pytest.importorskip("mujoco")
-    from dcob_jax.cli_common import out_dir_lock
+    from dcob_jax.apps.out_folder import out_dir_lock
 
     out = tmp_path / "fig"
     (out / "parts" / "s1").mkdir(parents=True)
@@ -191,7 +193,7 @@ def test_parts_die_with_their_parent(tmp_path):
     out = tmp_path / "fig"
     argv = ARGS[:] + ["--parts", "2", "--out", str(out), "--quiet"]
     argv[argv.index("--episodes") + 1] = "400"
-    code = "from dcob_jax.cli import humanoid_main; import sys; sys.exit(humanoid_main(sys.argv[1:]))"
+    code = "from dcob_jax.apps.humanoid import main; import sys; sys.exit(main(sys.argv[1:]))"
     p = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.DEVNULL,
                          stderr=subprocess.DEVNULL)
     locks = [out / "parts" / s / ".crawl.lock" for s in ("s0", "s1")]  # a part's pid, once running

@@ -13,7 +13,7 @@ import shlex
 
 import pytest
 
-from dcob_jax.cli_common import cpu_list
+from dcob_jax.apps.common import cpu_list
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = os.path.join(ROOT, "README.md")
@@ -48,21 +48,22 @@ def readme_commands(text: str) -> list[tuple[str, list[str]]]:
     return out
 
 
-def _parser(prog):
-    from dcob_jax import cli
-    from dcob_jax.bf import command
-    from dcob_jax.humanoid import replay_cli
+APPS = {"dcob-nav": "nav", "dcob-humanoid": "humanoid", "dcob-ngnet-em": "ngnet_em",
+        "dcob-replay": "replay"}  # the console scripts' modules in dcob_jax.apps
 
-    return {"dcob-nav": cli._nav_parser, "dcob-humanoid": cli._humanoid_parser,
-            "dcob-ngnet-em": command.build_parser, "dcob-replay": replay_cli._parser}[prog]()
+
+def _app(prog):
+    import importlib
+
+    return importlib.import_module(f"dcob_jax.apps.{APPS[prog]}")
+
+
+def _parser(prog):
+    return _app(prog).build_parser()
 
 
 def _main(prog):
-    from dcob_jax import cli
-    from dcob_jax.humanoid import replay_cli
-
-    return {"dcob-nav": cli.nav_main, "dcob-humanoid": cli.humanoid_main,
-            "dcob-ngnet-em": cli.ngnet_em_main, "dcob-replay": replay_cli.main}[prog]
+    return _app(prog).main
 
 
 COMMANDS = readme_commands(_text()) if os.path.exists(README) else []
@@ -167,7 +168,7 @@ def _small(argv, work, k: int) -> list[str] | None:
         task = _value(args, "--task", "crawl")
         put("--seeds", str(int(_value(args, "--parts", "1"))))
         put("--episodes", "1")
-        put("--slots-per-chunk", "100")
+        put("--ticks-per-chunk", "100")
         args += ["--set", f"{task}_time_limit_s=0.2", "--quiet"]
         if "--episodes-in-flight" in args:
             put("--episodes-in-flight", "1")

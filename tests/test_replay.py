@@ -23,7 +23,8 @@ from dcob_jax.dcob import nearest_bf_distances  # noqa: E402
 from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets  # noqa: E402
 from dcob_jax.ngnet_file import file_sha256  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
-from dcob_jax.humanoid import render, replay as rp, replay_cli  # noqa: E402
+from dcob_jax.apps import replay as replay_app  # noqa: E402
+from dcob_jax.humanoid import render, replay as rp  # noqa: E402
 from dcob_jax.bf import load_ngnet  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.results import learners  # noqa: E402
@@ -371,7 +372,7 @@ def saved_file(tmp_path_factory, cfg, basis):
 def test_cli_errors_name_the_flag(saved_file, tmp_path, args, flag, capsys):
     if args and args[0] != "--theta":
         args = ["--theta", str(saved_file)] + args
-    assert replay_cli.main(args + ["--out", str(tmp_path / "out")]) == 2
+    assert replay_app.main(args + ["--out", str(tmp_path / "out")]) == 2
     captured = capsys.readouterr()
     lines = [ln for ln in captured.err.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith(f"dcob-replay: error: {flag}"), captured.err
@@ -385,7 +386,7 @@ def test_cli_boltzmann_replay_takes_the_learners_final_temperature(saved_file, t
     from dcob_jax.learner.schedules import temperature
     from dcob_jax.results.learners import config_from_dict, load_theta
 
-    assert replay_cli.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3",
+    assert replay_app.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3",
                             "--out", str(tmp_path / "b"), "--seconds", "0.05", "--no-render",
                             "--policy", "boltzmann"]) == 0
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -398,7 +399,7 @@ def test_cli_boltzmann_replay_takes_the_learners_final_temperature(saved_file, t
 
 def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     out = tmp_path / "fig"
-    replay_cli.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3", "--out",
+    replay_app.main(["--theta", str(saved_file), "--action-set", "DCOB", "--seed", "3", "--out",
                      str(out), "--seconds", "0.25", "--no-render"])
     rec = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rec["label"] == "DCOB_seed3" and rec["ticks"] == 50 and rec["policy"] == "greedy"
@@ -411,12 +412,12 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
     render = ["--trajectory", str(traj), "--out", str(out), "--fps", "50", "--width", "64",
               "--height", "48", "--snapshots", "4"]
     # the folder holds a replay's output: not written into unasked, one line naming it
-    assert replay_cli.main(render) == 2
+    assert replay_app.main(render) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"dcob-replay: error: --out: {out} holds replay outputs "
                           f"(DCOB_seed3_trajectory.npz)") and "--overwrite" in err
     # 50 fps = every 4th tick: ticks 0, 4, …, 48 and the last, 50
-    code = replay_cli.main(render + ["--overwrite"])
+    code = replay_app.main(render + ["--overwrite"])
     captured = capsys.readouterr()
     if code == 2 and "rendering:" in captured.err:
         pytest.skip(captured.err)
@@ -431,7 +432,7 @@ def test_cli_replay_then_render(saved_file, tmp_path, capsys):
 def test_cli_best_of_a_set(saved_file, tmp_path, capsys, jobs):
     """--best replays every learner of the set (one compile per process) and keeps the highest
     return, with one progress line per learner; on two processes the same numbers."""
-    assert replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
+    assert replay_app.main(["--theta", str(saved_file), "--best", "DCOB", "--out", str(tmp_path),
                             "--seconds", "0.2", "--no-render", "--jobs", jobs]) == 0
     captured = capsys.readouterr()
     rec = json.loads(captured.out)
@@ -447,7 +448,7 @@ def test_cli_best_of_a_set(saved_file, tmp_path, capsys, jobs):
 def test_cli_best_on_processes_equals_one_process(saved_file, tmp_path, capsys):
     out = {}
     for jobs in ("1", "2"):
-        assert replay_cli.main(["--theta", str(saved_file), "--best", "DCOB", "--out",
+        assert replay_app.main(["--theta", str(saved_file), "--best", "DCOB", "--out",
                                 str(tmp_path / jobs), "--seconds", "0.2", "--no-render",
                                 "--jobs", jobs]) == 0
         out[jobs] = json.loads(capsys.readouterr().out)
@@ -463,12 +464,12 @@ def test_cli_render_without_the_asked_gl_is_one_line(saved_file, tmp_path, capsy
     import sys
 
     out = tmp_path / "t"
-    assert replay_cli.main(["--theta", str(saved_file), "--learner", "0", "--out", str(out),
+    assert replay_app.main(["--theta", str(saved_file), "--learner", "0", "--out", str(out),
                             "--seconds", "0.05", "--no-render"]) == 0
     traj = next(out.glob("*_trajectory.npz"))
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, MUJOCO_GL="osmesa", PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    p = subprocess.run([sys.executable, "-c", "import sys; from dcob_jax.humanoid.replay_cli import main; "
+    p = subprocess.run([sys.executable, "-c", "import sys; from dcob_jax.apps.replay import main; "
                         "sys.exit(main(sys.argv[1:]))", "--trajectory", str(traj), "--out",
                         str(tmp_path / "r"), "--width", "32", "--height", "24"],
                        capture_output=True, text=True, env=env, timeout=300)

@@ -17,8 +17,9 @@ One concept per module:
 * :mod:`~dcob_jax.bf.recipe` — :func:`fit`, the project's schedule (§6.5–6.6) with its settings
   :class:`FitConfig`, and :class:`FitState`, a fit in progress (``fit(…, on_state=…, resume=…)``);
 * :mod:`~dcob_jax.bf.checkpoint` — the data and fit-in-progress files the command resumes from;
-* :mod:`~dcob_jax.bf.acceptance` and :mod:`~dcob_jax.bf.plots` — the checks of §6.8 and figures;
-* :mod:`~dcob_jax.bf.command` — the ``dcob-ngnet-em`` command.
+* :mod:`~dcob_jax.bf.acceptance` and :mod:`~dcob_jax.bf.plots` — the checks of §6.8 and figures.
+
+The ``dcob-ngnet-em`` command that runs the pipeline is :mod:`dcob_jax.apps.ngnet_em`.
 
 The names below are loaded on first use, so importing the package (and parsing the command's
 arguments) imports neither JAX nor MuJoCo. The random-motion data needs the ``mjx`` extra.

@@ -4,7 +4,7 @@
 ``_decide``, without the update) from the standing pose to the episode's end
 (:func:`make_replay` compiles it once per action set, with θ an argument, and
 :func:`run_replay` runs it for one θ). The saved θ comes from a ``<stem>_theta.npz``
-(:mod:`dcob_jax.results.learners`); ``dcob-replay`` (:mod:`dcob_jax.humanoid.replay_cli`) turns
+(:mod:`dcob_jax.results.learners`); ``dcob-replay`` (:mod:`dcob_jax.apps.replay`) turns
 one into a snapshot strip, a GIF and the trajectory (:mod:`dcob_jax.humanoid.render`).
 
 The decision rule is the learner's, function for function: at an action's end, φ(x) (eq. 3,

@@ -2,7 +2,7 @@
 
 Written by the runner at the end of a run (:func:`save_theta`), read by the replay
 (:func:`load_theta`, :func:`select_learner`, :func:`config_from_dict`; ``dcob-replay``,
-:mod:`dcob_jax.humanoid.replay_cli`). A results format: NumPy and the configuration only, no
+:mod:`dcob_jax.apps.replay`). A results format: NumPy and the configuration only, no
 MuJoCo (the :mod:`dcob_jax.results` package itself imports JAX).
 """
 

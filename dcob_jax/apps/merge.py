@@ -17,12 +17,13 @@ from __future__ import annotations
 import os
 import sys
 
-from dcob_jax.cli_common import Formatter, Parser, UsageError, check_out_dir, file_stem, out_dir_lock
+from dcob_jax.apps.common import Formatter, Parser, UsageError, file_stem
+from dcob_jax.apps.out_folder import check_out_dir, out_dir_lock
 
 PROG = "dcob-merge"
 
 
-def _parser() -> Parser:
+def build_parser() -> Parser:
     p = Parser(prog=PROG, formatter_class=Formatter,
                 description="Merge the runs of one experiment's disjoint learners (e.g. a figure "
                             "split by --seeds over processes) into the result one run of all of "
@@ -55,8 +56,9 @@ def _check(args) -> None:
 
 
 def main(argv=None) -> int:
+    """``dcob-merge``: see ``--help``."""
     try:
-        args = _parser().parse_args(argv)
+        args = build_parser().parse_args(argv)
     except SystemExit as e:  # --help (0) or a bad flag (2, its line already printed)
         return e.code if isinstance(e.code, int) else 2
     try:

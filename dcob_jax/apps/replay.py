@@ -7,8 +7,9 @@
       dcob-replay --trajectory docs/fig7/GRID3_seed0_trajectory.npz \\
           --out docs/fig7                     # render it where OpenGL works (EGL, OSMesa)
 
-(or ``python -m dcob_jax.humanoid.replay_cli``). The replay is :mod:`dcob_jax.humanoid.replay`,
-the file :mod:`dcob_jax.results.learners`, the pictures :mod:`dcob_jax.humanoid.render`.
+(or ``python -m dcob_jax.apps.replay``). What is replayed is loaded and checked by
+:mod:`dcob_jax.apps.replay_source`; the replay is :mod:`dcob_jax.humanoid.replay`, the file
+:mod:`dcob_jax.results.learners`, the pictures :mod:`dcob_jax.humanoid.render`.
 """
 
 from __future__ import annotations
@@ -23,14 +24,18 @@ import sys
 import time
 from typing import Sequence
 
-from dcob_jax.cli_common import UsageError, Formatter, Parser, check_out_dir, quiet_warp, run_command
+from dcob_jax.apps.common import (BACKENDS, Formatter, Parser, UsageError, compilation_cache,
+                                  cpu_numerics, quiet_warp, run_command)
+from dcob_jax.apps.cpus import usable_cpus
+from dcob_jax.apps.out_folder import check_out_dir
+from dcob_jax.apps.replay_source import load_source
 
 PROG = "dcob-replay"
 # what a replay writes: <name>_trajectory.npz, <name>_strip.png, <name>.gif
 OUTPUTS = ("_trajectory.npz", "_strip.png", ".gif")
 
 
-def _parser() -> argparse.ArgumentParser:
+def build_parser() -> argparse.ArgumentParser:
     p = Parser(
         prog=PROG, formatter_class=Formatter,
         description="Replay a saved learner's θ on the humanoid (greedy by default) and write "
@@ -52,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     run = p.add_argument_group("the replay")
     run.add_argument("--seconds", type=float, help="stop after this much simulated time "
                                                    "(default: at the episode's end)")
-    run.add_argument("--backend", default="native", help="native | mjx")
+    run.add_argument("--backend", default="native", help=" | ".join(BACKENDS))
     run.add_argument("--policy", default="greedy", help="greedy | boltzmann")
     run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the learner's final one)")
     run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
@@ -115,8 +120,8 @@ def _validate(a) -> None:
             _fail(f"--{extra[0].replace('_', '-')}: not used with --trajectory")
         if a.no_render:
             _fail("--no-render: nothing to do with --trajectory")
-    if a.backend not in ("native", "mjx"):
-        _fail(f"--backend: {a.backend!r}; allowed are native, mjx")
+    if a.backend not in BACKENDS:
+        _fail(f"--backend: {a.backend!r}; allowed are {', '.join(BACKENDS)}")
     if a.policy not in ("greedy", "boltzmann"):
         _fail(f"--policy: {a.policy!r}; allowed are greedy, boltzmann")
     if a.tau is not None and (a.policy != "boltzmann" or not a.tau > 0):
@@ -139,91 +144,12 @@ def _validate(a) -> None:
     check_out_dir(a.out, create=False)  # a file, under a file, not writable: one line, nothing made
 
 
-def _prepare(a):
-    """Load and cross-check the saved learner, the config and the basis file (no physics)."""
-    import numpy as np
-
-    from dcob_jax.humanoid.config import HUMANOID_TASKS
-    from dcob_jax.ngnet_file import file_sha256, load_ngnet
-    from dcob_jax.learner import schedules
-    from dcob_jax.results.learners import config_from_dict, load_theta, select_learner
-
-    try:
-        saved = load_theta(a.theta)
-    except ValueError as err:
-        _fail(f"--theta: {err}")
-    if saved.task not in HUMANOID_TASKS:
-        _fail(f"--theta: {a.theta}: task {saved.task!r} is not a humanoid task "
-              f"{HUMANOID_TASKS}")
-    if a.best is not None:
-        name = a.best.strip().upper()
-        if name not in saved.set_names:
-            _fail(f"--best: {a.best!r} is not in {a.theta}; it holds {', '.join(saved.set_names)}")
-        hit = np.asarray(saved.set_names)[saved.set_index] == name
-        if a.hyper_index is not None:
-            hit &= saved.hyper_index == a.hyper_index
-        cands = [int(w) for w in np.nonzero(hit)[0]]
-        if not cands:
-            _fail(f"--hyper-index: no {name} learner with setting {a.hyper_index}")
-    else:
-        try:
-            cands = [select_learner(saved, learner=a.learner, action_set=a.action_set,
-                                    seed=a.seed, hyper_index=a.hyper_index)]
-        except ValueError as err:
-            _fail(str(err))
-    w = cands[0]
-    from dcob_jax.presets import humanoid_config
-
-    try:
-        cfg = (config_from_dict(saved.config) if saved.config is not None
-               else humanoid_config(saved.task, saved.preset))
-    except (ValueError, TypeError, KeyError) as err:
-        _fail(f"--theta: {a.theta}: its config does not build: {err}")
-    if cfg.task != saved.task:
-        _fail(f"--theta: {a.theta}: config task {cfg.task!r} differs from task {saved.task!r}")
-    bf = a.bf
-    if bf is None:
-        from dcob_jax.experiments import default_humanoid_bf
-
-        try:
-            bf = default_humanoid_bf(cfg.preset)
-        except ValueError as err:
-            _fail(f"--bf: {err}")
-    sha = file_sha256(bf)
-    if saved.bf_sha256 and sha != saved.bf_sha256:
-        _fail(f"--bf: {bf} has SHA-256 {sha[:12]}…; the run used {saved.bf_sha256[:12]}… "
-              f"(pass the run's basis file)")
-    try:
-        basis = load_ngnet(os.fspath(bf), dim=21).basis_set(name=os.fspath(bf))
-    except (ValueError, OSError) as err:
-        _fail(f"--bf: {err}")
-    theta = saved.learner_theta(w)
-    if theta.shape[1] != basis.num_units:
-        _fail(f"--bf: {bf} has {basis.num_units} units; the learner's θ has {theta.shape[1]}")
-    tau = a.tau
-    if a.policy == "boltzmann" and tau is None:
-        if saved.n_eps[w] < 0 or int(saved.hyper_index[w]) != 0 or saved.config is None:
-            _fail("--tau: the file does not say the learner's final temperature (no n_eps or "
-                  "config, or a hyperparameter sweep); give --tau")
-        tau = float(schedules.temperature(cfg.learner.hyper(), float(saved.n_eps[w])))
-    return saved, cands, cfg, bf, sha, basis, tau
-
-
 def _jax_setup() -> None:
     """As the other command-line tools: the learner's CPU numerics (the AVX cap, so a replay
     rounds like the run; ``DCOB_JAX_CPU_FMA=1`` keeps FMA) and the compilation cache
     (``DCOB_JAX_CACHE``; off with ``0``), before the first JAX computation."""
-    import jax
-
-    if not os.environ.get("DCOB_JAX_CPU_FMA"):
-        from dcob_jax.numerics import cpu_batch_invariance
-
-        cpu_batch_invariance()
-    path = os.environ.get("DCOB_JAX_CACHE",
-                          os.path.join(os.path.expanduser("~"), ".cache", "dcob_jax", "xla"))
-    if path.lower() not in ("", "0", "off", "none"):
-        jax.config.update("jax_compilation_cache_dir", path)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    cpu_numerics()
+    compilation_cache()
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -231,16 +157,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     def interrupted(a, e):
         return "interrupted; nothing more was written"
 
-    return run_command(PROG, _parser(), _body, argv, interrupted)
+    return run_command(PROG, build_parser(), _body, argv, interrupted)
 
 
-def _replay_all(a, r, saved, cands, cfg, basis, tau) -> list:
+def _replay_all(a, r, src) -> list:
     """[(learner, trajectory, info)] of every candidate, in candidate order. With --best, one
     line per learner as it finishes, and the candidates spread over ``--jobs`` processes (each
     builds the replay once; a learner's replay is the same wherever it runs)."""
-    from dcob_jax.cli_common import usable_cpus
     from dcob_jax.humanoid.replay import run_replay
 
+    saved, cands = src.saved, src.cands
     jobs = min(len(cands), a.jobs or len(usable_cpus()))
     t0 = time.perf_counter()
     done = []
@@ -265,8 +191,8 @@ def _replay_all(a, r, saved, cands, cfg, basis, tau) -> list:
     if a.best is not None:
         _say(f"[replay] {len(cands)} {saved.set_names[saved.set_index[cands[0]]]} learners on "
              f"{jobs} processes")
-    spec = dict(cfg=cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
-                backend=a.backend, greedy=a.policy == "greedy", tau=tau)
+    spec = dict(cfg=src.cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=src.basis,
+                backend=a.backend, greedy=a.policy == "greedy", tau=src.tau)
     got = {}
     with cf.ProcessPoolExecutor(jobs, mp_context=mp.get_context("spawn"),
                                 initializer=_worker_start, initargs=(spec,)) as pool:
@@ -308,91 +234,113 @@ def _body(a) -> int:
         return _replay(a)
 
 
-def _replay(a) -> int:
+def _from_trajectory(a, report: dict):
+    """--trajectory: (qpos, times, task, name, meta) of a saved trajectory, to render."""
+    from dcob_jax.humanoid.replay import load_trajectory
+
+    try:
+        traj, meta = load_trajectory(a.trajectory)
+    except ValueError as err:
+        _fail(f"--trajectory: {err}")
+    name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
+        "_trajectory")
+    report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
+    _check_out(a)
+    return traj.qpos, traj.time, meta.get("task", "crawl"), name, meta
+
+
+def _from_theta(a, report: dict):
+    """--theta: replay the selected learners, keep the highest return (the first of equals),
+    write its trajectory; (qpos, times, task, name, meta)."""
+    from dcob_jax.humanoid.replay import make_replay
+
+    src = load_source(a)
+    saved, cfg = src.saved, src.cfg
+    _check_out(a)
+    os.makedirs(a.out, exist_ok=True)
+    r = make_replay(cfg, action_set=saved.set_names[saved.set_index[src.cands[0]]], bf=src.basis,
+                    backend=a.backend, greedy=a.policy == "greedy", tau=src.tau)
+    runs = _replay_all(a, r, src)
+    w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
+    if a.best is not None:
+        report["candidates"] = [
+            dict(learner=v, seed=int(saved.seed[v]), episode_return=i_["episode_return"],
+                 end=i_["end"], simulated_s=i_["simulated_s"]) for v, _, i_ in runs]
+    name = a.name or (f"{saved.label(w)}_best" if a.best is not None else saved.label(w))
+    meta = dict(theta=os.path.abspath(a.theta), learner=w, label=saved.label(w),
+                set_name=info["action_set"], learner_seed=int(saved.seed[w]),
+                hyper_index=int(saved.hyper_index[w]), n_eps=int(saved.n_eps[w]),
+                task=cfg.task, preset=cfg.preset, bf=os.path.abspath(src.bf), bf_sha256=src.sha,
+                backend=a.backend, policy=a.policy, tau=src.tau, policy_seed=a.policy_seed,
+                seconds=a.seconds, ticks=info["ticks"], simulated_s=info["simulated_s"],
+                actions=info["actions"], end=info["end"],
+                episode_return=info["episode_return"], replay_wall_s=info["wall_s"])
+    path = os.path.join(a.out, f"{name}_trajectory.npz")
+    traj.save(path, **meta)
+    report.update(meta, trajectory=path)
+    return traj.qpos, traj.time, cfg.task, name, meta
+
+
+def _frames(a, m, qpos, task: str):
+    """The pictures of ``qpos`` (frames, H, W, 3), or one line where OpenGL does not work."""
+    from dcob_jax.humanoid import render
+
+    try:
+        with _no_unraisable():  # mujoco's failed GL context's "Exception ignored" traceback
+            return render.render_frames(m, qpos, width=a.width, height=a.height,
+                                        camera=render.default_camera(task))
+    except render.RenderUnavailable as err:
+        # the failed context is freed only once this error has been reported: its
+        # "Exception ignored" traceback stays unsaid for the rest of this (ending) command
+        sys.unraisablehook = lambda *_: None
+        gl = os.environ.get("MUJOCO_GL", "")
+        others = " or ".join(b for b in ("egl", "osmesa", "glfw") if b != gl.lower())
+        _fail(f"rendering: {err} (the trajectory is written; render it with --trajectory "
+              f"where MUJOCO_GL={others} works)")
+
+
+def _render(a, qpos, times, task: str, name: str, meta: dict, report: dict) -> None:
+    """<name>_strip.png and <name>.gif of the trajectory, at --fps of simulated time."""
     import numpy as np
 
-    from dcob_jax.humanoid.replay import load_trajectory, make_replay
+    from dcob_jax.humanoid import model as hm, render
 
+    os.makedirs(a.out, exist_ok=True)
+    tick_s = float(times[1] - times[0]) if len(times) > 1 else 0.005
+    every = max(1, int(round(1.0 / (a.fps * tick_s))))
+    pick = np.arange(0, len(times), every)
+    if pick[-1] != len(times) - 1:
+        pick = np.append(pick, len(times) - 1)
+    t1 = time.perf_counter()
+    m = render.render_model()
+    frames = _frames(a, m, qpos[pick], task)
+    strip = os.path.join(a.out, f"{name}_strip.png")
+    gif = os.path.join(a.out, f"{name}.gif")
+    title = (f"{meta['set_name']} {task}, seed {meta['learner_seed']}, "
+             f"{meta['policy']} ({meta['end']} at {meta['simulated_s']:.2f} s, "
+             f"return {meta['episode_return']:.2f})" if "set_name" in meta else name)
+    # the camera follows the robot: say how far it got (crawl) or how high it is (jump)
+    r0 = int(m.jnt_qposadr[m.joint(hm.ROOT_JOINT).id])
+    notes = ([f"torso z = {z:.3f} m" for z in qpos[pick, r0 + 2]] if task == "jump"
+             else [f"torso x = {x:+.3f} m" for x in qpos[pick, r0]])
+    shown = render.snapshot_strip(frames, times[pick], strip, count=a.snapshots,
+                                  rows=a.rows, title=title, notes=notes)
+    render.write_gif(frames, gif, fps=1.0 / (every * tick_s))
+    report.update(strip=strip, gif=gif, frames=int(len(pick)),
+                  snapshot_times=[round(float(t), 3) for t in times[pick][shown]],
+                  gif_fps=round(1.0 / (every * tick_s), 3),
+                  render_wall_s=round(time.perf_counter() - t1, 3))
+
+
+def _replay(a) -> int:
+    """Replay (or load) the trajectory, render it, print the one JSON line."""
     _jax_setup()
     t0 = time.perf_counter()
     report = dict(command="replay")
-    if a.trajectory is not None:
-        try:
-            traj, meta = load_trajectory(a.trajectory)
-        except ValueError as err:
-            _fail(f"--trajectory: {err}")
-        qpos, times = traj.qpos, traj.time
-        task = meta.get("task", "crawl")
-        name = a.name or os.path.basename(a.trajectory).removesuffix(".npz").removesuffix(
-            "_trajectory")
-        report.update(trajectory=os.path.abspath(a.trajectory), source=meta)
-        _check_out(a)
-    else:
-        saved, cands, cfg, bf, sha, basis, tau = _prepare(a)
-        _check_out(a)
-        task = cfg.task
-        os.makedirs(a.out, exist_ok=True)
-        r = make_replay(cfg, action_set=saved.set_names[saved.set_index[cands[0]]], bf=basis,
-                        backend=a.backend, greedy=a.policy == "greedy", tau=tau)
-        runs = _replay_all(a, r, saved, cands, cfg, basis, tau)
-        # the highest return (the first of equals)
-        w, traj, info = max(runs, key=lambda run: (run[2]["episode_return"], -run[0]))
-        if a.best is not None:
-            report["candidates"] = [
-                dict(learner=v, seed=int(saved.seed[v]), episode_return=i_["episode_return"],
-                     end=i_["end"], simulated_s=i_["simulated_s"]) for v, _, i_ in runs]
-        name = a.name or (f"{saved.label(w)}_best" if a.best is not None else saved.label(w))
-        meta = dict(theta=os.path.abspath(a.theta), learner=w, label=saved.label(w),
-                    set_name=info["action_set"], learner_seed=int(saved.seed[w]),
-                    hyper_index=int(saved.hyper_index[w]), n_eps=int(saved.n_eps[w]),
-                    task=cfg.task, preset=cfg.preset, bf=os.path.abspath(bf), bf_sha256=sha,
-                    backend=a.backend, policy=a.policy, tau=tau, policy_seed=a.policy_seed,
-                    seconds=a.seconds, ticks=info["ticks"], simulated_s=info["simulated_s"],
-                    actions=info["actions"], end=info["end"],
-                    episode_return=info["episode_return"], replay_wall_s=info["wall_s"])
-        path = os.path.join(a.out, f"{name}_trajectory.npz")
-        traj.save(path, **meta)
-        qpos, times = traj.qpos, traj.time
-        report.update(meta, trajectory=path)
+    source = _from_trajectory if a.trajectory is not None else _from_theta
+    qpos, times, task, name, meta = source(a, report)
     if not a.no_render:
-        from dcob_jax.humanoid import model as hm, render
-
-        os.makedirs(a.out, exist_ok=True)
-        tick_s = float(times[1] - times[0]) if len(times) > 1 else 0.005
-        every = max(1, int(round(1.0 / (a.fps * tick_s))))
-        pick = np.arange(0, len(times), every)
-        if pick[-1] != len(times) - 1:
-            pick = np.append(pick, len(times) - 1)
-        t1 = time.perf_counter()
-        m = render.render_model()
-        try:
-            with _no_unraisable():  # mujoco's failed GL context's "Exception ignored" traceback
-                frames = render.render_frames(m, qpos[pick], width=a.width, height=a.height,
-                                              camera=render.default_camera(task))
-        except render.RenderUnavailable as err:
-            # the failed context is freed only once this error has been reported: its
-            # "Exception ignored" traceback stays unsaid for the rest of this (ending) command
-            sys.unraisablehook = lambda *_: None
-            gl = os.environ.get("MUJOCO_GL", "")
-            others = " or ".join(b for b in ("egl", "osmesa", "glfw") if b != gl.lower())
-            _fail(f"rendering: {err} (the trajectory is written; render it with --trajectory "
-                  f"where MUJOCO_GL={others} works)")
-        strip = os.path.join(a.out, f"{name}_strip.png")
-        gif = os.path.join(a.out, f"{name}.gif")
-        title = (f"{meta['set_name']} {task}, seed {meta['learner_seed']}, "
-                 f"{meta['policy']} ({meta['end']} at {meta['simulated_s']:.2f} s, "
-                 f"return {meta['episode_return']:.2f})" if "set_name" in meta else name)
-        # the camera follows the robot: say how far it got (crawl) or how high it is (jump)
-        r0 = int(m.jnt_qposadr[m.joint(hm.ROOT_JOINT).id])
-        notes = ([f"torso z = {z:.3f} m" for z in qpos[pick, r0 + 2]] if task == "jump"
-                 else [f"torso x = {x:+.3f} m" for x in qpos[pick, r0]])
-        shown = render.snapshot_strip(frames, times[pick], strip, count=a.snapshots,
-                                      rows=a.rows, title=title, notes=notes)
-        render.write_gif(frames, gif, fps=1.0 / (every * tick_s))
-        report.update(strip=strip, gif=gif, frames=int(len(pick)),
-                      snapshot_times=[round(float(t), 3) for t in times[pick][shown]],
-                      gif_fps=round(1.0 / (every * tick_s), 3),
-                      render_wall_s=round(time.perf_counter() - t1, 3))
+        _render(a, qpos, times, task, name, meta, report)
     report["wall_s"] = round(time.perf_counter() - t0, 3)
     print(json.dumps(report, sort_keys=True))
     return 0

@@ -1,6 +1,7 @@
-"""What the command-line tools share: one-line usage errors (:class:`UsageError`, the parser),
-the help layout, the argument types, the output-folder check, CPU pinning and the quiet MJX
-import. Imports nothing heavy (``--help`` stays fast)."""
+"""What every command shares: one-line usage errors (:class:`UsageError`, :func:`run_command`,
+the parser), the help layout, the argument types (a deprecated flag name among them), the physics
+backends' names, the quiet MJX import and the JAX start-up. Imports nothing heavy (``--help``
+stays fast)."""
 
 from __future__ import annotations
 
@@ -10,13 +11,15 @@ import io
 import os
 import shutil
 import sys
-import tempfile
+
+# The humanoid's physics backends, as every command names them (--backend).
+BACKENDS = ("mjx", "native")
 
 
 class UsageError(ValueError):
     """Bad input found after parsing; printed as one ``PROG: error:`` line, exit status 2. The one
     usage-error type of every command (``dcob-nav``, ``dcob-humanoid``, ``dcob-ngnet-em``,
-    ``dcob-replay``)."""
+    ``dcob-replay``, ``dcob-merge``)."""
 
 
 def run_command(prog: str, parser: argparse.ArgumentParser, body, argv, on_interrupt=None) -> int:
@@ -89,6 +92,34 @@ class Formatter(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
+class DeprecatedAlias(argparse.Action):
+    """An old name of a flag, still accepted: ``p.add_argument("--old", action=DeprecatedAlias,
+    of=new)`` with ``new`` the action ``add_argument`` returned for the new name. Its value goes
+    through ``new``'s type and choices into ``new``'s dest, an error in it names the new flag, and
+    ``--help`` lists it as "(deprecated alias of --new)". Add it after ``new`` (whose default it
+    leaves in place)."""
+
+    def __init__(self, option_strings, dest, of: argparse.Action, **kw):
+        super().__init__(option_strings, dest=of.dest, default=None, metavar=of.metavar,
+                         help=f"(deprecated alias of {of.option_strings[0]})", **kw)
+        self.of = of
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        value = values
+        if self.of.type is not None:
+            try:
+                value = self.of.type(values)
+            except argparse.ArgumentTypeError as e:
+                raise argparse.ArgumentError(self.of, str(e)) from None
+            except (TypeError, ValueError):
+                name = getattr(self.of.type, "__name__", repr(self.of.type))
+                raise argparse.ArgumentError(self.of, f"invalid {name} value: {values!r}") from None
+        if self.of.choices is not None and value not in self.of.choices:
+            choices = ", ".join(map(repr, self.of.choices))
+            raise argparse.ArgumentError(self.of, f"invalid choice: {value!r} (choose from {choices})")
+        setattr(namespace, self.of.dest, value)
+
+
 def int_at_least(lo: int):
     def parse(text: str) -> int:
         try:
@@ -151,62 +182,6 @@ def compact(cpus) -> str:
     return ",".join(out)
 
 
-def usable_cpus() -> list[int]:
-    """The CPUs this process may run on (``--cpus``, ``taskset``), else all of the machine's."""
-    if hasattr(os, "sched_getaffinity"):
-        return sorted(os.sched_getaffinity(0))
-    return list(range(os.cpu_count() or 1))
-
-
-def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
-    """Confine this process, every thread it has and every thread it starts, to ``cpus``, before
-    JAX starts its CPU backend: XLA sizes its thread pool to the CPUs a process may run on, so a
-    process pinned to one core gets a one-thread pool. That is what one-process-per-core figure
-    parts want: unpinned, each process keeps a pool as wide as the machine and the pools of the
-    processes contend for the same cores (measured in docs/humanoid_throughput.md, "Pinning a
-    part to its core"). ``None``: leave the affinity as it is. Linux only (``taskset`` is the same
-    from outside)."""
-    if cpus is None:
-        return
-    if not hasattr(os, "sched_setaffinity"):
-        raise UsageError(f"{flag}: this platform cannot pin a process to CPUs (Linux only); "
-                         f"leave {flag} out")
-    allowed = os.sched_getaffinity(0)
-    missing = sorted(set(cpus) - allowed)
-    if missing:
-        raise UsageError(f"{flag}: got {compact(cpus)}; CPU {compact(missing)} is not one this "
-                         f"process may run on; allowed: {compact(allowed)}")
-    tids = [0]
-    with contextlib.suppress(OSError):
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    for tid in tids:  # threads already started (e.g. a BLAS pool) keep their mask otherwise
-        with contextlib.suppress(OSError):  # a thread that ended meanwhile
-            os.sched_setaffinity(tid, cpus)
-    os.sched_setaffinity(0, cpus)
-
-
-@contextlib.contextmanager
-def pinned_cpus(cpus: list[int] | None, flag: str = "--cpus"):
-    """``pin_cpus`` for the length of a command run in this process: every thread gets back the
-    CPUs it had when the command ends, by an error or not (a caller in the same process, a test
-    or a notebook, is not left pinned to the command's cores)."""
-    if cpus is None or not hasattr(os, "sched_getaffinity"):
-        pin_cpus(cpus, flag)
-        yield
-        return
-    before = os.sched_getaffinity(0)
-    pin_cpus(cpus, flag)
-    try:
-        yield
-    finally:
-        tids = [0]
-        with contextlib.suppress(OSError):
-            tids = [int(t) for t in os.listdir("/proc/self/task")]
-        for tid in tids:  # the threads started meanwhile (XLA's pool) too
-            with contextlib.suppress(OSError):
-                os.sched_setaffinity(tid, before)
-
-
 def file_stem(text: str) -> str:
     seps = {"/", os.sep} | ({os.altsep} if os.altsep else set())
     if text in ("", ".", "..") or any(s in text for s in seps) or "\0" in text:
@@ -221,81 +196,6 @@ def devices_flag(text: str) -> str:
             f"got {text!r}; expected 'all' (shard the worlds over every local device); "
             f"leave it out for one device")
     return text
-
-
-
-def check_out_dir(path: str, flag: str = "--out", create: bool = True) -> None:
-    """``path`` is a folder this process can write in (made if missing), or a UsageError that
-    says why not: a file, under a file, or not writable. ``create=False``: nothing is made; the
-    nearest existing folder is probed instead (a check before other checks that may fail)."""
-    full = os.path.abspath(path)
-    probe = full
-    while not os.path.exists(probe):  # the nearest existing ancestor
-        parent = os.path.dirname(probe)
-        if parent == probe:
-            break
-        probe = parent
-    if not os.path.isdir(probe):
-        if probe == full:
-            raise UsageError(f"{flag}: {path!r} is a file; expected a folder")
-        raise UsageError(f"{flag}: {path!r} cannot be a folder: {probe!r} is a file")
-    try:
-        if create:
-            os.makedirs(full, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=full if create else probe, prefix=".write-test-"):
-            pass
-    except OSError as e:
-        raise UsageError(f"{flag}: cannot write in {path!r} ({e.strerror or e})") from None
-
-
-@contextlib.contextmanager
-def out_dir_lock(out: str, name: str, prog: str, flag: str = "--out"):
-    """Hold ``<out>/.<name>.lock`` for the run, so that a second run writing the same results (a
-    command started twice, two parts given one folder) stops at once with one line instead of
-    both overwriting each other's checkpoints. Released when the run ends, however it ends (the
-    system drops the lock of a process that dies). Where ``fcntl`` is missing, no lock."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        yield
-        return
-    path = os.path.join(out, f".{name}.lock")
-    f = open(path, "a+")
-    try:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.seek(0)
-            holder = f.read().strip() or "?"
-            raise UsageError(f"{flag}: another {prog} run (pid {holder}) is writing {name} results "
-                             f"in {out!r}; wait for it to end, or give another {flag}") from None
-        f.seek(0)
-        f.truncate()
-        f.write(f"{os.getpid()}\n")
-        f.flush()
-        yield
-    finally:
-        f.close()
-
-
-def lock_holder(out: str, name: str) -> str | None:
-    """The pid written in ``<out>/.<name>.lock`` while a live process holds it (see
-    :func:`out_dir_lock`), else None. Takes the lock for an instant if it is free."""
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover - not POSIX
-        return None
-    path = os.path.join(out, f".{name}.lock")
-    if not os.path.exists(path):
-        return None
-    with open(path, "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.seek(0)
-            return f.read().strip() or "?"
-        fcntl.flock(f, fcntl.LOCK_UN)
-    return None
 
 
 @contextlib.contextmanager
@@ -324,3 +224,24 @@ def import_mjx() -> None:
             f"the humanoid needs MuJoCo and MJX, which are not installed here ({e}); install the "
             f"mjx extra: pip install 'dcob_jax[mjx]' (in a checkout: pip install -e '.[mjx]')"
         ) from None
+
+
+def cpu_numerics() -> None:
+    """The CPU numerics that make a world's numbers batch-invariant, before any JAX computation
+    (:func:`dcob_jax.numerics.cpu_batch_invariance`; ``DCOB_JAX_CPU_FMA=1`` keeps FMA)."""
+    if not os.environ.get("DCOB_JAX_CPU_FMA"):
+        from dcob_jax.numerics import cpu_batch_invariance
+
+        cpu_batch_invariance()
+
+
+def compilation_cache() -> None:
+    """XLA's persistent compilation cache in ``DCOB_JAX_CACHE`` (default
+    ``~/.cache/dcob_jax/xla``; off with ``0``)."""
+    import jax
+
+    path = os.environ.get("DCOB_JAX_CACHE", os.path.join(os.path.expanduser("~"), ".cache", "dcob_jax", "xla"))
+    if path.lower() in ("", "0", "off", "none"):
+        return
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)

@@ -24,12 +24,13 @@ import time
 
 import numpy as np
 
-from dcob_jax.cli_common import UsageError, compact, lock_holder
+from dcob_jax.apps.common import DeprecatedAlias, UsageError, compact
+from dcob_jax.apps.out_folder import lock_holder
 from dcob_jax.runner.progress import NATIVE_FIXED_SHARE, learner_ticks_left, tail_eta_s
 
 # flags a part gets from the parent rather than from the user's command line
 PARENT_FLAGS = ("help", "parts", "seeds", "out", "cpus", "threads", "quiet")
-CHILD = "import sys; from dcob_jax.cli import humanoid_main; sys.exit(humanoid_main(sys.argv[1:]))"
+CHILD = "import sys; from dcob_jax.apps.humanoid import main; sys.exit(main(sys.argv[1:]))"
 POLL_S = 5.0
 
 
@@ -57,10 +58,11 @@ def cpu_groups(cpus: list[int], n: int, threads: int) -> list[list[int]] | None:
 
 def child_argv(parser: argparse.ArgumentParser, args: argparse.Namespace, **given) -> list[str]:
     """The part's command line: every option the user set (other than :data:`PARENT_FLAGS`), as
-    parsed, then ``given`` (``seeds='0-4'`` → ``--seeds 0-4``; True → the bare flag)."""
+    parsed, under its current name, then ``given`` (``seeds='0-4'`` → ``--seeds 0-4``; True → the
+    bare flag)."""
     argv: list[str] = []
     for a in parser._actions:
-        if not a.option_strings or a.dest in PARENT_FLAGS:
+        if not a.option_strings or a.dest in PARENT_FLAGS or isinstance(a, DeprecatedAlias):
             continue
         value = getattr(args, a.dest, a.default)
         if value == a.default or value is None:
