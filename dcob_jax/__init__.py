@@ -3,8 +3,8 @@ Q(λ), as JAX programs batched over seeds, action sets and hyperparameters.
 
 Public API (one world per function; ``jit`` and ``vmap`` at the top)::
 
-    # configuration (presets 'paper' and 'skyai', every flag overridable)
-    nav_config, humanoid_config, LearnerHyper, NavConfig, HumanoidConfig, LearnerConfig
+    # configuration (presets 'paper' and 'skyai', every flag overridable; any registered task)
+    nav_config, humanoid_config, task_config, LearnerHyper, NavConfig, HumanoidConfig, LearnerConfig
     # NGnet basis functions, eqs. 1–3, and the original .dat format
     BasisSet, make_basis_set, features, log_gaussians, jittered_grid, load_ngnet, save_ngnet
     # DCOB, eqs. 4–13, and the baseline action sets (radial eqs. 25–26, grid eqs. 33–35)
@@ -14,8 +14,8 @@ Public API (one world per function; ``jit`` and ``vmap`` at the top)::
     # one learner's program with E episodes in flight, and its nested state
     LearnerProgram, ProgramState, LearnerState, EpisodeSlot, EpisodeLog
     # tasks, experiments (episodes_in_flight=E), the batched runner, results and plots
-    navigation, nav_experiment, make_experiment, make_train, run, RunInterrupted, RunResult,
-    load_result, summarise, format_summary, plot_learning_curves
+    navigation, nav_experiment, task_experiment, make_experiment, make_train, run,
+    RunInterrupted, RunResult, load_result, summarise, format_summary, plot_learning_curves
 
 The humanoid (``dcob_jax.humanoid``) and the EM pipeline need the ``mjx`` extra.
 
@@ -38,7 +38,7 @@ _LAZY = {
     "LearnerConfig": "learner.config", "LearnerHyper": "learner.config",
     "NavConfig": "navigation",
     "cpu_batch_invariance": "numerics",
-    "humanoid_config": "presets", "nav_config": "presets",
+    "humanoid_config": "presets", "nav_config": "presets", "task_config": "tasks",
     "nearest_bf_distances": "dcob",
     "BasisSet": "ngnet", "features": "ngnet", "jittered_grid": "ngnet",
     "log_gaussians": "ngnet", "make_basis_set": "ngnet",
@@ -52,6 +52,7 @@ _LAZY = {
     "make_experiment": "runner", "make_train": "runner", "run": "runner",
     "RunInterrupted": "runner", "RunResult": "results.io",
     "nav_experiment": "experiments", "humanoid_experiment": "experiments",
+    "task_experiment": "experiments",
     "LONG_RUN": "presets", "ChunkReport": "runner",
     "format_summary": "results", "load_result": "results", "summarise": "results",
     "plot_learning_curves": "plots",
@@ -86,6 +87,6 @@ __all__ = [
     "load_ngnet", "load_result", "log_gaussians", "make_basis_set", "make_experiment",
     "make_train", "nav_config", "nav_experiment", "humanoid_experiment", "navigation", "nearest_bf_distances",
     "peng_q_lambda", "plan_action", "plot_learning_curves", "q_values", "run", "save_ngnet",
-    "step_size", "summarise", "temperature",
+    "step_size", "summarise", "task_config", "task_experiment", "temperature",
 ]
 __version__ = "0.1.0"

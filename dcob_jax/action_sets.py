@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import re
 from typing import NamedTuple, Sequence
 
 import jax.numpy as jnp
@@ -137,32 +136,6 @@ def grid_offsets(n_grid: int, delta_phi: float, dims: int = 5) -> np.ndarray:
     # itertools.product varies the last position fastest; reverse to make coordinate 0 fastest.
     combos = np.array(list(itertools.product(range(n_grid), repeat=dims)))[:, ::-1]
     return levels[combos]
-
-
-_NAME_RE = re.compile(r"^(DCOB|R(\d+)|GRID(\d+))$")
-
-
-def parse_action_set_names(names: Sequence[str], *, allowed: str) -> list[str]:
-    """Validate action-set names ('DCOB', 'R<n>' for navigation, 'GRID<n>' for the humanoid)."""
-    if isinstance(names, str):
-        names = [n for n in names.split(",") if n]
-    names = [n.strip().upper() for n in names]
-    if not names:
-        raise ValueError("action_sets: empty; give at least one action set")
-    if len(set(names)) != len(names):
-        raise ValueError(f"action_sets: duplicates in {names}")
-    for n in names:
-        m = _NAME_RE.match(n)
-        ok = m is not None and (
-            n == "DCOB"
-            or (allowed == "radial" and m.group(2) is not None and 1 <= int(m.group(2)) <= 4096)
-            or (allowed == "grid" and m.group(3) is not None and int(m.group(3)) % 2 == 1
-                and 3 <= int(m.group(3)) <= 9))
-        if not ok:
-            hint = ("'DCOB' or 'R<n>' with 1 <= n <= 4096 (e.g. R3, R16)" if allowed == "radial"
-                    else "'DCOB' or 'GRID<n>' with odd 3 <= n <= 9 (e.g. GRID3, GRID5)")
-            raise ValueError(f"action_sets: unknown action set {n!r}; allowed are {hint}")
-    return names
 
 
 # --------------------------------------------------------------------------------------------

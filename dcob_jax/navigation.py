@@ -77,6 +77,11 @@ class NavConfig:
         check_intervals("dcob_intervals", self.dcob_intervals)
 
     @property
+    def radial_u_max(self) -> float:
+        """u_max of the radial actions (eq. 25)."""
+        return U_MAX
+
+    @property
     def time_limit_steps(self) -> int:
         return int(round(self.time_limit_s / NAV_DT))
 

@@ -206,14 +206,18 @@ def test_radial_directions():
     np.testing.assert_allclose(d[12], [1, 0], atol=1e-15)  # right
 
 
-@pytest.mark.parametrize("names, allowed, message", [
-    (["DCOB", "R0"], "radial", "unknown action set 'R0'"),
-    (["GRID3"], "radial", "unknown action set 'GRID3'"),
-    (["R3"], "grid", "unknown action set 'R3'"),
-    (["GRID4"], "grid", "unknown action set 'GRID4'"),
-    (["DCOB", "dcob"], "radial", "duplicates"),
-    ([], "radial", "empty"),
+@pytest.mark.parametrize("names, task, message", [
+    (["DCOB", "R0"], "nav", "unknown action set 'R0'"),
+    (["GRID3"], "nav", "unknown action set 'GRID3'"),
+    (["R3"], "crawl", "unknown action set 'R3'"),
+    (["GRID4"], "jump", "unknown action set 'GRID4'"),
+    (["DCOB", "dcob"], "nav", "duplicates"),
+    (["R3", "R03"], "nav", "duplicates"),
+    ([], "nav", "empty"),
 ])
-def test_bad_action_set_names(names, allowed, message):
+def test_bad_action_set_names(names, task, message):
+    from dcob_jax.tasks import TASKS
+
+    entry = TASKS[task]
     with pytest.raises(ValueError, match=f"action_sets: .*{message}"):
-        asets.parse_action_set_names(names, allowed=allowed)
+        entry.action_sets(names, entry.config())

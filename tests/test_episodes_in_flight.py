@@ -15,12 +15,13 @@ import pytest
 from dcob_jax import action_sets as asets
 from dcob_jax import navigation, option, runner
 from dcob_jax.dcob import nearest_bf_distances
-from dcob_jax.experiments import nav_action_sets, nav_experiment
+from dcob_jax.experiments import nav_experiment
 from dcob_jax.learner.program import END_TERMINAL, END_TRUNCATED
 from dcob_jax.learner.q_lambda import Transition, peng_q_lambda
 from dcob_jax.learner.schedules import step_size
 from dcob_jax.ngnet import features, jittered_grid
 from dcob_jax.presets import nav_config
+from dcob_jax.tasks import TASKS
 
 sys.path.insert(0, os.path.dirname(__file__))
 from e1_cases import CASES  # noqa: E402
@@ -78,7 +79,7 @@ def _tiny(episodes_in_flight, steps_per_slot, episodes=7, sets=("DCOB",)):
     d_n = nearest_bf_distances(basis, cfg.distance_norm)
     task = navigation.make_task(cfg, jnp.float64)
     return runner.make_experiment(
-        task, nav_action_sets(list(sets), cfg), basis, d_n, cfg.learner,
+        task, TASKS["nav"].action_sets(list(sets), cfg), basis, d_n, cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=1,
         episodes=episodes, steps_per_slot=steps_per_slot,
         dtype=jnp.float64, policy=_policy,

@@ -368,7 +368,7 @@ def test_native_agrees_with_mjx(task_name, contact):
 def _native_experiment(sets=("DCOB", "GRID3"), seeds=2, episodes=2, time_limit_s=0.1, **kw):
     from dcob_jax import runner
     from dcob_jax.dcob import nearest_bf_distances
-    from dcob_jax.experiments import humanoid_action_sets
+    from dcob_jax.tasks import TASKS
     from dcob_jax.ngnet import make_basis_set
 
     cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=time_limit_s)
@@ -380,7 +380,7 @@ def _native_experiment(sets=("DCOB", "GRID3"), seeds=2, episodes=2, time_limit_s
     basis = make_basis_set(mu, np.stack([np.diag(1 / scale ** 2)] * 12))
     task = env.make_task(cfg, backend="native", threads=2)
     return runner.make_experiment(
-        task, humanoid_action_sets(sets, cfg), basis,
+        task, TASKS[cfg.task].action_sets(sets, cfg), basis,
         nearest_bf_distances(basis, "l2"), cfg.learner, distance_norm="l2",
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, **kw)
 

@@ -20,13 +20,14 @@ import jax.numpy as jnp  # noqa: E402
 
 from dcob_jax import action_sets as asets  # noqa: E402
 from dcob_jax.dcob import nearest_bf_distances  # noqa: E402
-from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets  # noqa: E402
+from dcob_jax.experiments import default_humanoid_bf  # noqa: E402
 from dcob_jax.ngnet_file import file_sha256  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
 from dcob_jax.humanoid import render, replay as rp, replay_cli  # noqa: E402
 from dcob_jax.bf import load_ngnet  # noqa: E402
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.results import learners  # noqa: E402
+from dcob_jax.tasks import TASKS  # noqa: E402
 
 BF = default_humanoid_bf("paper")
 
@@ -176,7 +177,7 @@ def _argmax_first_action(cfg, basis, theta, action_set):
     log_g = basis.half_logdet_inv - 0.5 * np.sum(z * z, axis=1)  # eq. 2 up to a constant
     phi = np.exp(log_g - log_g.max())
     phi /= phi.sum()  # eq. 3
-    specs = humanoid_action_sets([action_set], cfg)
+    specs = TASKS[cfg.task].action_sets([action_set], cfg)
     n = asets.num_actions(specs[0], basis.num_units)
     a = int(np.argmax(theta[:n].astype(np.float64) @ phi))
     d_n = nearest_bf_distances(basis, "l2")

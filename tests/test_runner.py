@@ -288,13 +288,13 @@ def test_a_finished_chunk_skips_its_ticks():
     """Once every learner is done, the rest of a chunk does not step the environments."""
     from dcob_jax import navigation
     from dcob_jax.dcob import nearest_bf_distances
-    from dcob_jax.experiments import nav_action_sets
+    from dcob_jax.tasks import TASKS
     from dcob_jax.ngnet import jittered_grid
 
     cfg = nav_config("paper", time_limit_s=0.5)
     basis = jittered_grid(0)
     exp = runner.make_experiment(
-        navigation.make_task(cfg), nav_action_sets(["R4"], cfg), basis,
+        navigation.make_task(cfg), TASKS["nav"].action_sets(["R4"], cfg), basis,
         nearest_bf_distances(basis, cfg.distance_norm), cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=2,
         episodes=2, steps_per_slot=1)

@@ -11,6 +11,7 @@ from dcob_jax.checks import check_choice, check_int, check_intervals, check_pres
 from dcob_jax.learner.config import LearnerConfig
 
 HUMANOID_TASKS = ("crawl", "jump")
+HUMANOID_ACTION_SET_FAMILIES = ("dcob", "grid")  # of dcob_jax.action_set_families (§11)
 CONTACT_NAMES = ("legacy", "calibrated")  # the settings of model.CONTACT_SETTINGS
 
 
@@ -95,6 +96,11 @@ class HumanoidConfig:
     def tick_s(self) -> float:
         """The control tick (the time grid of references, decisions and action ends)."""
         return self.physics_dt * self.substeps
+
+    @property
+    def distance_norm(self) -> str:
+        """The norm of d_n (eqs. 8–9) and d (eq. 12): Euclidean for the humanoid."""
+        return "l2"
 
     @property
     def time_limit_s(self) -> float:

@@ -36,9 +36,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import action_sets as asets
+from dcob_jax.action_set_families import action_set_specs
 from dcob_jax.learner import boltzmann, q_lambda
 from dcob_jax.dcob import nearest_bf_distances
-from dcob_jax.humanoid.config import HumanoidConfig
+from dcob_jax.humanoid.config import HUMANOID_ACTION_SET_FAMILIES, HumanoidConfig
 from dcob_jax.ngnet import BasisSet, features, to_device
 
 END_TERMINAL = "terminal"  # a task terminal event in the final action (cutoff, fall, landing)
@@ -162,15 +163,15 @@ class ActionSetup(NamedTuple):
 def action_setup(cfg: HumanoidConfig, action_set: str, bf, *, backend: str = "native",
                  phys=None) -> ActionSetup:
     """The task, basis set and action-set data a saved learner's decisions need."""
-    from dcob_jax.experiments import humanoid_action_sets
     from dcob_jax.humanoid import env as henv
 
     basis = humanoid_basis(bf)
-    specs = humanoid_action_sets([action_set], cfg)
+    specs = action_set_specs([action_set], cfg, families=HUMANOID_ACTION_SET_FAMILIES)
     n_act = asets.num_actions(specs[0], basis.num_units)
     task = henv.make_task(cfg, phys, backend=backend)
-    d_n = nearest_bf_distances(basis, "l2")
-    statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, "l2", cfg.reference_offset)
+    d_n = nearest_bf_distances(basis, cfg.distance_norm)
+    statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, cfg.distance_norm,
+                                  cfg.reference_offset)
     bundle = asets.build_action_sets(specs, basis, d_n, statics)
     dtype = jnp.float32
     params = asets.ActionSetParams(*(
