@@ -23,7 +23,7 @@ from typing import Any, Callable, Mapping
 from dcob_jax import navigation
 from dcob_jax.action_set_families import action_set_families, action_set_specs
 from dcob_jax.checks import check_choice, check_preset
-from dcob_jax.humanoid.config import (HUMANOID_ACTION_SET_FAMILIES, HumanoidConfig)
+from dcob_jax.humanoid.config import HUMANOID_ACTION_SET_FAMILIES, HumanoidConfig
 from dcob_jax.learner.config import LEARNER_FIELDS, LearnerConfig
 from dcob_jax.navigation import NavConfig
 
