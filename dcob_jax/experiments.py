@@ -176,10 +176,10 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
                         steps_per_slot: int | None = None) -> Experiment:
     """The crawl or jump comparison (Figs. 6, 8): DCOB, GRID3, GRID5 × seeds in one program.
 
-    ``cfg``: a HumanoidConfig or a task name ('crawl', 'jump'; with ``preset``). A tick is one
-    5-ms control tick (``steps_per_tick`` task steps, default 1; the physics dominates; a
-    decision is taken only at the ticks where an action ends; the runner skips the decision work
-    of a tick at which no world of the batch finishes an action). Episodes default to the spec's
+    ``cfg``: a HumanoidConfig or a task name ('crawl', 'jump'; with ``preset``). A tick of the
+    runner is ``steps_per_tick`` task steps, each one 5-ms control tick (default 1; the physics
+    dominates; a decision is taken only at the ticks where an action ends; the runner skips the
+    decision work of a tick at which no world of the batch finishes an action). Episodes default to the spec's
     2000 (crawl) and 5000 (jump). ``bf``: a .dat file or BasisSet of dimension 21; default: the
     shipped EM-generated set of the preset. ``episodes_in_flight``: E, episodes each learner runs
     at once, each on its own world (1: the paper's algorithm). ``backend``: ``'mjx'`` (MJX-JAX,
