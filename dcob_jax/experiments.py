@@ -13,7 +13,6 @@ from typing import Sequence
 
 import jax.numpy as jnp
 
-from dcob_jax import action_sets as asets
 from dcob_jax.checks import check_choice, check_positive_int
 from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.navigation import NavConfig
@@ -26,8 +25,8 @@ from dcob_jax.runner.experiment import (DECISIONS, Experiment, check_episodes_in
 from dcob_jax.tasks import DATA_DIR, TASKS, TaskEntry, default_humanoid_bf, task_entry, task_of
 
 __all__ = ["DATA_DIR", "FIG4_ACTION_SETS", "HUMANOID_ACTION_SETS", "default_humanoid_bf",
-           "humanoid_action_sets", "humanoid_experiment", "load_basis", "nav_action_sets",
-           "nav_experiment", "recorded_path", "resolve_decisions", "task_experiment"]
+           "humanoid_experiment", "load_basis", "nav_experiment", "recorded_path", "resolve_decisions",
+           "task_experiment"]
 
 FIG4_ACTION_SETS = TASKS["nav"].default_action_sets
 HUMANOID_ACTION_SETS = TASKS["crawl"].default_action_sets
@@ -138,16 +137,6 @@ def task_experiment(cfg, *, preset: str = "paper", action_sets: Sequence[str] | 
         decisions=resolve_decisions(decisions),
         metadata=dict(config=to_dict(cfg), bf=bf_info,
                       **{k: options[k] for k in entry.recorded_options}))
-
-
-def nav_action_sets(names: Sequence[str], cfg: NavConfig) -> list[asets.ActionSetSpec]:
-    """The specs of navigation action-set names (``TASKS['nav'].action_sets``)."""
-    return TASKS["nav"].action_sets(names, cfg)
-
-
-def humanoid_action_sets(names: Sequence[str], cfg: HumanoidConfig) -> list[asets.ActionSetSpec]:
-    """The specs of humanoid action-set names (``TASKS[cfg.task].action_sets``)."""
-    return TASKS[cfg.task].action_sets(names, cfg)
 
 
 def nav_experiment(cfg: NavConfig | str = "paper", *,

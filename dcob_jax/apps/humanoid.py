@@ -112,11 +112,15 @@ def _body(args) -> int:
 def _pinned(args, overrides: dict) -> int:
     cpu_numerics()
     import_mjx()  # a missing extra is one line, before anything else
-    from dcob_jax.experiments import (HUMANOID_ACTION_SETS, default_humanoid_bf, humanoid_action_sets,
-                                      load_basis)
-    from dcob_jax.presets import LONG_RUN, humanoid_config
+    from dcob_jax.experiments import load_basis
+    from dcob_jax.presets import LONG_RUN
+    from dcob_jax.tasks import task_entry
 
-    names = HUMANOID_ACTION_SETS if args.action_sets is None else args.action_sets.split(",")
+    try:
+        entry = task_entry(args.task, kind="humanoid")  # --task: got 'walk'; allowed values are …
+    except ValueError as e:
+        raise UsageError(runs.flag_message(e, overrides)) from None
+    names = entry.default_action_sets if args.action_sets is None else args.action_sets.split(",")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise UsageError(f"--max-minutes: got {args.max_minutes}; expected a positive number")
     usable = usable_cpus()  # after --cpus
@@ -126,13 +130,12 @@ def _pinned(args, overrides: dict) -> int:
         where = f"with --cpus {compact(args.cpus)}" if args.cpus else "on this machine"
         raise UsageError(f"--threads: got {threads}; this process may use {n} CPU"
                          f"{'s' if n > 1 else ''} ({compact(usable)}) {where}; expected at most {n}")
-    episodes = args.episodes or (2000 if args.task == "crawl" else 5000)  # humanoid_experiment's
+    episodes = args.episodes or entry.default_episodes  # humanoid_experiment's
     runs.check_in_flight(args.episodes_in_flight, episodes)
     try:
-        cfg = humanoid_config(args.task, args.preset, **{**(LONG_RUN if args.long_run else {}),
-                                                          **overrides})
-        humanoid_action_sets(names, cfg)
-        load_basis(default_humanoid_bf(cfg.preset) if args.bf is None else args.bf, dim=21)
+        cfg = entry.config(args.preset, **{**(LONG_RUN if args.long_run else {}), **overrides})
+        entry.action_sets(names, cfg)  # --action-sets: unknown action set 'R3'; allowed are …
+        load_basis(entry.default_bf(cfg) if args.bf is None else args.bf, dim=entry.state_dim)
     except (ValueError, TypeError) as e:
         raise UsageError(runs.override_message(e, overrides)) from None
     out = args.out or os.path.join("runs", args.task)

@@ -24,16 +24,16 @@ class Source(NamedTuple):
 
 def load_saved(a):
     """--theta's learners, of a humanoid task."""
-    from dcob_jax.humanoid.config import HUMANOID_TASKS
     from dcob_jax.results.learners import load_theta
+    from dcob_jax.tasks import task_names
 
     try:
         saved = load_theta(a.theta)
     except ValueError as err:
         raise UsageError(f"--theta: {err}") from None
-    if saved.task not in HUMANOID_TASKS:
+    if saved.task not in task_names("humanoid"):
         raise UsageError(f"--theta: {a.theta}: task {saved.task!r} is not a humanoid task "
-                         f"{HUMANOID_TASKS}")
+                         f"{task_names('humanoid')}")
     return saved
 
 
@@ -64,12 +64,12 @@ def candidates(a, saved) -> list[int]:
 
 def saved_config(a, saved):
     """The run's configuration as the file holds it (else its task and preset's)."""
-    from dcob_jax.presets import humanoid_config
     from dcob_jax.results.learners import config_from_dict
+    from dcob_jax.tasks import task_entry
 
     try:
         cfg = (config_from_dict(saved.config) if saved.config is not None
-               else humanoid_config(saved.task, saved.preset))
+               else task_entry(saved.task).config(saved.preset))
     except (ValueError, TypeError, KeyError) as err:
         raise UsageError(f"--theta: {a.theta}: its config does not build: {err}") from None
     if cfg.task != saved.task:
@@ -81,13 +81,14 @@ def saved_config(a, saved):
 def basis_file(a, saved, cfg, w: int):
     """(path, SHA-256, BasisSet) of --bf (default: the preset's shipped set), the run's own and
     of learner ``w``'s size."""
-    from dcob_jax.experiments import default_humanoid_bf
     from dcob_jax.ngnet_file import file_sha256, load_ngnet
+
+    from dcob_jax.tasks import task_entry
 
     bf = a.bf
     if bf is None:
         try:
-            bf = default_humanoid_bf(cfg.preset)
+            bf = task_entry(cfg.task).default_bf(cfg)
         except ValueError as err:
             raise UsageError(f"--bf: {err}") from None
     sha = file_sha256(bf)
