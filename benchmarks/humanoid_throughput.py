@@ -41,6 +41,7 @@ from dcob_jax.environment import NO_FLAGS
 from dcob_jax.presets import humanoid_config
 from dcob_jax.humanoid import env as henv
 from dcob_jax.humanoid import model as hm
+from dcob_jax.humanoid import mjx_tick as hx
 
 
 def _random_targets(key, batch, ticks, phys):
@@ -53,7 +54,7 @@ def _random_targets(key, batch, ticks, phys):
 
 
 def bare_program(phys, substeps):
-    tick = jax.vmap(functools.partial(hm.physics_tick, phys.mjx_model, substeps=substeps))
+    tick = jax.vmap(functools.partial(hx.physics_tick, phys.mjx_model, substeps=substeps))
 
     def run(d, ctrls):
         return jax.lax.scan(lambda d, c: (tick(d, c), None), d, ctrls)[0]
@@ -62,8 +63,8 @@ def bare_program(phys, substeps):
 
 
 def measure_bare(cfg, batch, ticks, repeats, tag, out):
-    phys = hm.make_physics(cfg)
-    d0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), hm.initial_data(phys))
+    phys = hx.make_physics(cfg)
+    d0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), hx.initial_data(phys))
     ctrls = _random_targets(jax.random.PRNGKey(0), batch, ticks, phys)
     compiled, compile_s = compile_aot(bare_program(phys, cfg.substeps), d0, ctrls)
     med, times = time_call(compiled, d0, ctrls, repeats=repeats)
@@ -256,7 +257,7 @@ def drift(args):
     xs_ref, us, _ = col(keys)  # references recorded at 0.2 ms (feedback moves → fixed sequence)
 
     def replay(cfg):
-        phys = hm.make_physics(cfg)
+        phys = hx.make_physics(cfg)
         task = henv.make_task(cfg, phys)
 
         def episode(refs):

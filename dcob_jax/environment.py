@@ -62,6 +62,11 @@ class Task(NamedTuple):
                                              cheap state (the runner masks its outputs and never
                                              reads that world again); lets an engine skip the
                                              physics of finished learners and idle slots
+
+    fixed_cost_share: how a step of a batch costs wall time, c0 + c1·n with n worlds whose
+    learners still run, as c0/c1 (set by the engine: :mod:`dcob_jax.humanoid.backends`); ∞, the
+    default, where a step costs the same however many run (a batched JAX program). Only the
+    runner's remaining-time estimate reads it; it is no part of the run's metadata.
     """
 
     name: str
@@ -80,3 +85,4 @@ class Task(NamedTuple):
     # run instead of at every decision.
     deterministic_reset: bool = False
     step_masked: Callable[[Any, jnp.ndarray, StepFlags, jnp.ndarray], tuple[Any, StepOut]] | None = None
+    fixed_cost_share: float = float("inf")

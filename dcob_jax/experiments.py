@@ -158,7 +158,9 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
     differently, so a run resumes only with the form it started with.
     """
     check_episodes_in_flight(episodes_in_flight)
-    check_choice("backend", backend, ("mjx", "native"))
+    from dcob_jax.humanoid.backends import backend as find_backend
+
+    find_backend(backend)  # the registry's one-line error, before anything is built
     check_choice("decisions", decisions, ("auto",) + DECISIONS)
     check_positive_int("threads", threads)
     if isinstance(cfg, str):

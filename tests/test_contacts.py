@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from dcob_jax.humanoid import model as hm
+from dcob_jax.humanoid import mjx_tick as hx
 from dcob_jax.humanoid import native
 from dcob_jax.presets import humanoid_config, to_dict
 from dcob_jax.results.learners import config_from_dict
@@ -106,7 +107,7 @@ def test_calibrated_all_pairs_are_explicit_and_the_same_contacts():
     # the dynamic filter's candidate pairs (MJX's slot list) are exactly these geom pairs
     names = lambda m, g: mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g)  # noqa: E731
     from mujoco import mjx
-    slots = hm.contact_slot_geoms(mjx.put_model(m_all, impl="jax"))
+    slots = hx.contact_slot_geoms(mjx.put_model(m_all, impl="jax"))
     dyn = {tuple(sorted((names(m_all, a), names(m_all, b)))) for a, b in slots}
     exp = {tuple(sorted((names(m_cal, a), names(m_cal, b))))
            for a, b in zip(m_cal.pair_geom1, m_cal.pair_geom2)}

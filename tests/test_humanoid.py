@@ -27,6 +27,7 @@ mjx = pytest.importorskip("mujoco.mjx")
 from dcob_jax.presets import humanoid_config  # noqa: E402
 from dcob_jax.environment import StepFlags  # noqa: E402
 from dcob_jax.humanoid import env, model as hm, rewards  # noqa: E402
+from dcob_jax.humanoid import kinematics as kin, mjx_tick as hx  # noqa: E402
 
 HOLD_ZERO = StepFlags(*(jnp.zeros((), bool),) * 3)  # every joint but q1…q5 held at 0
 FREE = HOLD_ZERO._replace(free_uncontrolled=jnp.ones((), bool))  # grid 'free'
@@ -91,7 +92,7 @@ def _body(m, link):
 
 @pytest.fixture(scope="module")
 def phys_paper():
-    return hm.make_physics(humanoid_config("jump", "paper", contact="legacy"))
+    return hx.make_physics(humanoid_config("jump", "paper", contact="legacy"))
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +173,7 @@ def _neck_step(phys, steps=5000):
 
         return jax.lax.scan(body, d, jnp.arange(steps))[1]
 
-    q0, u0, speed = jax.jit(run)(hm.initial_data(phys))
+    q0, u0, speed = jax.jit(run)(hx.initial_data(phys))
     return np.asarray(q0), np.asarray(u0), float(np.max(speed))
 
 
@@ -273,7 +274,7 @@ def test_contact_slots(self_collision, slots):
     cfg = humanoid_config("crawl", "paper", self_collision=self_collision, contact="legacy")
     m = hm.load_model(cfg)
     mx = mjx.put_model(m, impl="jax")
-    geoms = hm.contact_slot_geoms(mx)
+    geoms = hx.contact_slot_geoms(mx)
     assert geoms.shape == (slots, 2)
     idx = hm.make_indices(m, geoms)
     floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, hm.FLOOR_GEOM)
@@ -318,7 +319,7 @@ def test_control_targets(phys_paper, free, own):
     rng = np.random.default_rng(free + 2 * own)
     q17 = rng.normal(size=17).astype(np.float32)
     ref = rng.normal(size=5).astype(np.float32)
-    targets = jax.jit(lambda q, r, fl: hm.control_targets(idx, q, r, fl))
+    targets = jax.jit(lambda q, r, fl: kin.control_targets(idx, q, r, fl))
     # direct is navigation's flag: the humanoid ignores it
     flags = StepFlags(jnp.bool_(True), jnp.bool_(free), jnp.bool_(own))
     got = np.asarray(targets(q17, ref, flags))
@@ -342,7 +343,7 @@ def test_control_targets(phys_paper, free, own):
 def test_world_angular_velocity_example():
     """§8: q = (0.707107, 0, 0, 0.707107), ω_local = (1, 0, 0) → ω_world = (0, 1, 0)."""
     s = math.sqrt(0.5)
-    got = jax.jit(hm.world_angular_velocity)(jnp.array([s, 0, 0, s]), jnp.array([1.0, 0, 0]))
+    got = jax.jit(kin.world_angular_velocity)(jnp.array([s, 0, 0, s]), jnp.array([1.0, 0, 0]))
     np.testing.assert_allclose(got, (0, 1, 0), atol=1e-6)
 
 
@@ -376,12 +377,12 @@ def test_state_vector_and_head_against_mujoco(phys_paper):
             d.qvel[:] = rng.normal(size=m.nv)
             mujoco.mj_forward(m, d)
             qpos, qvel = jnp.asarray(d.qpos), jnp.asarray(d.qvel)
-            c1, c1_dot = hm.head_com(idx, qpos, qvel)
+            c1, c1_dot = kin.head_com(idx, qpos, qvel)
             vel = np.zeros(6)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, head, vel, 0)
             np.testing.assert_allclose(c1, d.xipos[head], atol=1e-12)
             np.testing.assert_allclose(c1_dot, vel[3:], atol=1e-12)
-            x = np.asarray(hm.state_vector(idx, qpos, qvel))
+            x = np.asarray(kin.state_vector(idx, qpos, qvel))
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, torso, vel, 0)
             np.testing.assert_allclose(x[0], d.xipos[torso, 2], atol=1e-12)
             np.testing.assert_allclose(x[1:5], d.qpos[3:7], atol=1e-12)
@@ -474,9 +475,9 @@ def test_floor_distances_at_standing_pose(phys_paper):
     """§14.1: floor distances of the MJX contact slots at the standing pose; feet within
     ε_touch = 1e-6 (MJX reports ≈ 0, not < 0)."""
     mx = phys_paper.mjx_model
-    geoms = hm.contact_slot_geoms(mx)
+    geoms = hx.contact_slot_geoms(mx)
     collide = jax.jit(lambda d: mjx.collision(mx, mjx.kinematics(mx, d))._impl.contact.dist)
-    dist = np.asarray(collide(hm.initial_data(phys_paper)))
+    dist = np.asarray(collide(hx.initial_data(phys_paper)))
     m = phys_paper.mj_model
     floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, hm.FLOOR_GEOM)
     other = geoms.max(axis=1)
@@ -615,7 +616,7 @@ def test_neck_step_paper_implicit(phys_paper):
 @pytest.mark.mjx
 @pytest.mark.slow
 def test_neck_step_skyai():
-    q0, u0, speed = _neck_step(hm.make_physics(humanoid_config("crawl", "skyai")))
+    q0, u0, speed = _neck_step(hx.make_physics(humanoid_config("crawl", "skyai")))
     np.testing.assert_allclose([q0[999], q0[2499], q0[4999]], (0.478476, 0.499663, 0.499911),
                                atol=1e-4)
     np.testing.assert_allclose(u0[500:503], (1.029, 0.038, -0.011), atol=2e-3)

@@ -8,7 +8,7 @@ import pytest
 pytest.importorskip("mujoco")
 
 from dcob_jax.presets import humanoid_config  # noqa: E402
-from dcob_jax.humanoid import model as hm  # noqa: E402
+from dcob_jax.humanoid import mjx_tick as hx  # noqa: E402
 from dcob_jax.bf import random_motion as rm  # noqa: E402
 from dcob_jax.humanoid import native  # noqa: E402
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.mjx
 @pytest.fixture(scope="module")
 def skyai_episodes():
     cfg = humanoid_config("crawl", "skyai")
-    phys = hm.make_physics(cfg)
+    phys = hx.make_physics(cfg)
     col = rm.make_collector(cfg, ticks=80, phys=phys)
     xs, us, div = (np.asarray(a) for a in col(jax.random.split(jax.random.PRNGKey(3), 3)))
     return cfg, phys, xs, us, div
@@ -39,13 +39,13 @@ def test_mjx_data_matches_native_mujoco_replay(skyai_episodes):
 def test_native_collector_gives_the_mjx_episodes(skyai_episodes):
     # the CPU's engine for the BF data: the same moves from the same keys, the same physics
     cfg, _, xs, us, div = skyai_episodes
-    col = rm.make_native_collector(cfg, ticks=80)
+    col = rm.make_collector(cfg, ticks=80, engine="native")
     xn, un, dn = (np.asarray(a) for a in col(jax.random.split(jax.random.PRNGKey(3), 3)))
     assert xn.shape == xs.shape and un.shape == us.shape and not dn.any()
     assert np.abs(xn - xs)[:, :, 5:10].max() < 2e-3  # joint angles, as the replay check
     assert np.abs(xn - xs)[:, :, 0].max() < 1e-3  # torso height
     assert np.abs(un - us).max() < 2e-3  # the moves (drawn from the observed state) agree too
-    lo, hi = rm.joint_ranges(hm.make_physics(cfg))
+    lo, hi = rm.joint_ranges(hx.make_physics(cfg))
     lo_c, hi_c = rm.joint_ranges(native.native_model(cfg))
     np.testing.assert_array_equal(lo, lo_c), np.testing.assert_array_equal(hi, hi_c)
 

@@ -22,6 +22,7 @@ from dcob_jax import action_sets as asets  # noqa: E402
 from dcob_jax.dcob import nearest_bf_distances  # noqa: E402
 from dcob_jax.experiments import default_humanoid_bf, humanoid_action_sets  # noqa: E402
 from dcob_jax.ngnet_file import file_sha256  # noqa: E402
+from dcob_jax.humanoid import kinematics as kin  # noqa: E402
 from dcob_jax.humanoid import model as hm  # noqa: E402
 from dcob_jax.humanoid import render, replay as rp, replay_cli  # noqa: E402
 from dcob_jax.bf import load_ngnet  # noqa: E402
@@ -45,7 +46,7 @@ def _x0(cfg):
     """x(0) of §14.1 from the C model's standing pose."""
     m = hm.load_model(cfg)
     idx = hm.make_indices(m, None)
-    return np.asarray(hm.state_vector(idx, jnp.asarray(m.qpos0), jnp.zeros(m.nv)), np.float64)
+    return np.asarray(kin.state_vector(idx, jnp.asarray(m.qpos0), jnp.zeros(m.nv)), np.float64)
 
 
 def _saved_kwargs(w=4, a_max=7, k=3):

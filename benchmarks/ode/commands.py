@@ -87,6 +87,7 @@ def greedy_targets(theta_file: str, seed: int, set_name: str = "DCOB", bf: str |
 
     from dcob_jax import action_sets as asets
     from dcob_jax.experiments import default_humanoid_bf
+    from dcob_jax.humanoid import kinematics as kin
     from dcob_jax.humanoid import model as hm
     from dcob_jax.humanoid import native
     from dcob_jax.humanoid.replay import action_setup, check_theta, greedy_action
@@ -118,7 +119,7 @@ def greedy_targets(theta_file: str, seed: int, set_name: str = "DCOB", bf: str |
     def tick(env, plan, i):
         q_now = task.observe(env)[c_p]
         ref = asets.step_reference(plan, i, q_now, statics.dt, statics.reference_offset)
-        target = hm.control_targets(idx, env.data.qpos[qadr], ref.astype(dtype), plan.flags)
+        target = kin.control_targets(idx, env.data.qpos[qadr], ref.astype(dtype), plan.flags)
         env, out = task.step(env, ref, plan.flags)
         return env, out, target
 

@@ -14,18 +14,19 @@ tick) and, after the rollout, y_t = x_{t+1} − x_t. One episode is one function
 episodes with ``vmap`` at the top (:func:`make_collector`).
 
 Simulators. :func:`generate_data` takes the rollouts from a *collector*, ``collect(keys (B,)) ->
-(x (B, T+1, 21), u (B, T, 5), diverged (B, T))``, made by the factory ``ENGINES[engine](cfg,
-ticks)``: ``"mjx"`` (:func:`make_collector`, batched on MJX, the GPU's engine) or ``"native"``
-(:func:`make_native_collector`, C MuJoCo in the formulation shared with MJX, the CPU's engine:
-the same episodes of the same physics, in float64, one C call per tick for the batch).
-Everything after the rollouts (:func:`to_samples`, EM) is shared.
+(x (B, T+1, 21), u (B, T, 5), diverged (B, T))``, made by :func:`make_collector` on any physics
+backend of :data:`dcob_jax.humanoid.backends.BACKENDS` (``engine``): ``"mjx"`` (batched on MJX,
+the GPU's engine) or ``"native"`` (C MuJoCo in the formulation shared with MJX, the CPU's
+engine: the same episodes of the same physics, one C call per tick for the batch). The moves
+are drawn by the same JAX code from the same keys on every engine; everything after the
+rollouts (:func:`to_samples`, EM) is shared.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import TYPE_CHECKING, Callable, NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -111,29 +112,17 @@ def joint_ranges(phys) -> tuple[np.ndarray, np.ndarray]:
     return rng[:, 0], rng[:, 1]
 
 
-def make_collector(cfg: HumanoidConfig, ticks: int, phys=None):
-    """``collect(keys (E, 2)) -> (x, u, diverged)``: E episodes batched, compiled once."""
-    from dcob_jax.humanoid import env as henv
+def make_collector(cfg: HumanoidConfig, ticks: int, phys=None, *, engine: str = "mjx",
+                   threads: int = 1):
+    """``collect(keys (E, 2)) -> (x, u, diverged)``: E episodes batched, compiled once, their
+    physics on ``engine`` (a backend of :data:`dcob_jax.humanoid.backends.BACKENDS`; ``threads``:
+    its CPU threads where it uses them; ``phys``: a prebuilt model it may share). The task's
+    arrays follow JAX's x64 switch."""
     from dcob_jax.humanoid import model as hm
+    from dcob_jax.humanoid.backends import backend
 
-    phys = hm.make_physics(cfg) if phys is None else phys
-    task = henv.make_task(cfg, phys)
-    lo, hi = joint_ranges(phys)
-    return jax.jit(jax.vmap(make_episode(task, cfg, ticks, lo, hi)))
-
-
-def make_native_collector(cfg: HumanoidConfig, ticks: int, threads: int = 1):
-    """:func:`make_collector` on the native backend (``make_task(cfg, backend='native')``): the
-    moves are drawn by the same JAX code from the same keys and each tick's physics of the whole
-    batch is one call into C MuJoCo on ``threads`` threads. The C model computes MJX's step
-    (docs/humanoid_throughput.md, "One formulation for both engines"), so the data are those of
-    the MJX collector up to float rounding; the task's arrays follow JAX's x64 switch."""
-    from dcob_jax.humanoid import env as henv
-    from dcob_jax.humanoid import native
-
-    task = henv.make_task(cfg, backend="native", threads=threads)
-    m = native.native_model(cfg)
-    lo, hi = joint_ranges(m)
+    task = backend(engine, param="engine").make_task(cfg, phys, threads)
+    lo, hi = joint_ranges(hm.load_model(cfg) if phys is None else phys)
     return jax.jit(jax.vmap(make_episode(task, cfg, ticks, lo, hi)))
 
 
@@ -199,8 +188,11 @@ def native_replay(cfg: HumanoidConfig, refs: np.ndarray, phys=None) -> np.ndarra
 
     from dcob_jax.humanoid import model as hm
 
-    phys = hm.make_physics(cfg) if phys is None else phys
-    m, idx = phys.mj_model, phys.idx
+    if phys is None:
+        m = hm.load_model(cfg)
+        idx = hm.make_indices(m, None)
+    else:
+        m, idx = phys.mj_model, phys.idx
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
     r, dr = idx.root_qpos, idx.root_dof
@@ -223,30 +215,21 @@ def native_replay(cfg: HumanoidConfig, refs: np.ndarray, phys=None) -> np.ndarra
     return np.stack(out)
 
 
-# A collector factory: (cfg, ticks, threads) -> collect(keys (B,)) -> (x (B, T+1, 21), u (B, T, 5),
-# diverged (B, T)), arrays of one batch of episodes, one key each (threads: CPU threads of an
-# engine that uses them, ignored by MJX).
-CollectorFactory = Callable[["HumanoidConfig", int, int], Callable]
-ENGINES: dict[str, CollectorFactory] = {
-    "mjx": lambda cfg, ticks, threads=1: make_collector(cfg, ticks),
-    "native": lambda cfg, ticks, threads=1: make_native_collector(cfg, ticks, threads)}
-
-
 def generate_data(preset: str, *, episodes: int, seconds: float, seed: int, keep_every: int,
                   val_fraction: float, batch: int | None = None, engine: str = "mjx",
                   threads: int = 1, say=print):
     """Random-motion rollouts of ``episodes`` episodes of ``seconds`` s with the ``preset``
-    humanoid physics, simulated by ``ENGINES[engine]`` (``threads``: the native engine's CPU
-    threads) in batches of ``batch`` → (MotionData, info dict for the metadata, (xs, us) raw
-    rollouts)."""
+    humanoid physics, simulated on the physics backend ``engine`` (:func:`make_collector`;
+    ``threads``: its CPU threads) in batches of ``batch`` → (MotionData, info dict for the
+    metadata, (xs, us) raw rollouts)."""
+    from dcob_jax.humanoid.backends import backend
     from dcob_jax.presets import humanoid_config
 
-    if engine not in ENGINES:
-        raise ValueError(f"engine: got {engine!r}; allowed values are {', '.join(ENGINES)}")
+    backend(engine, param="engine")  # one line naming the parameter, before anything is built
     cfg = humanoid_config("crawl", preset)
     ticks = int(round(seconds / cfg.tick_s))
     batch = episodes if batch is None else min(batch, episodes)
-    col = ENGINES[engine](cfg, ticks, threads)
+    col = make_collector(cfg, ticks, engine=engine, threads=threads)
     keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
     xs, us, div = [], [], []
     t0 = time.perf_counter()

@@ -1,4 +1,8 @@
-"""The 5-DoF humanoid of paper section VI as a MuJoCo / MJX model (`humanoid.md` §2–§8).
+"""The 5-DoF humanoid of paper section VI as a MuJoCo model (`humanoid.md` §2–§8): its MJCF, the
+configuration's physics flags and its names resolved to index arrays. Every physics backend
+builds its engine's model from :func:`load_model` (:mod:`dcob_jax.humanoid.mjx_tick`,
+:mod:`dcob_jax.humanoid.native`); the JAX kinematics of one world are in
+:mod:`dcob_jax.humanoid.kinematics`.
 
 The robot (18 links, 17 hinges, 1.2 kg) ships as ``humanoid.xml`` next to this file, built from the
 spec's MJCF table (§3.4): every hinge axis is minus the original's ODE axis (§3.3), so MuJoCo's qpos
@@ -6,7 +10,7 @@ and qvel are the ODE angles and rates and ranges, BF centres and PD targets are 
 
 Names in the XML carry the spec's numbers: body ``Lk_*`` is link Lk, joint ``Jk_*`` is joint Jk,
 actuator ``Ak_*`` drives Jk. :data:`BODY_NAMES` and :data:`JOINT_NAMES` list them in that order;
-:func:`make_physics` resolves every name to an index array once, so traced code never looks up a
+:func:`make_indices` resolves every name to an index array once, so traced code never looks up a
 string.
 
 Actuation (§5): one position actuator per joint, gear 1, u_j = clip(K_p·(target_j − q_j) −
@@ -14,9 +18,10 @@ K_d·q̇_j, ±torque_limit) (eqs. 31, 35). ``pd_integration='implicit'`` (the ``
 K_d 1.6, 2.06 Nm) uses the ``implicitfast`` integrator, whose MJX-JAX implementation solves
 (M + δt·K_d)·Δv = δt·f even when the actuator force is clamped, so the paper's gains are stable.
 C MuJoCo and the MJX Warp backend drop the velocity derivative of saturated actuators and chatter
-(§5.2): every reference computation for the ``paper`` preset, CPU tests included, runs MJX with
-``impl='jax'`` (on the CPU). ``'explicit'`` (``skyai``: 2.5, 0.08, 1.029 Nm) uses MuJoCo's
-``Euler``, i.e. ODE's semi-implicit Euler with the explicit clipped PD torque.
+(§5.2): every reference computation for the ``paper`` preset, CPU tests included, runs MJX's
+JAX implementation (``mjx_tick.IMPL``, on the CPU). ``'explicit'`` (``skyai``: 2.5, 0.08,
+1.029 Nm) uses MuJoCo's ``Euler``, i.e. ODE's semi-implicit Euler with the explicit clipped PD
+torque.
 
 That is the ``contact='legacy'`` model. ``contact='calibrated'`` (the ``paper`` preset's default
 for new runs, :data:`CONTACT_SETTINGS`) moves the implicit damping into the constraint solve
@@ -29,11 +34,8 @@ from __future__ import annotations
 import pathlib
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
 
 from dcob_jax.humanoid.config import HumanoidConfig
 
@@ -114,14 +116,6 @@ class Indices(NamedTuple):
     head_ipos: np.ndarray
 
 
-class Physics(NamedTuple):
-    """The compiled C model, the MJX model (``impl='jax'``) and the resolved indices."""
-
-    mj_model: mujoco.MjModel
-    mjx_model: mjx.Model
-    idx: Indices
-
-
 # The self-collision pairs of ``self_collision='pairs'``: the 35 robot–robot geom pairs that came
 # within 5 mm of each other (25 of them touched) in the contact survey
 # (scripts/contact_pair_survey.py, benchmarks/results/contact_pair_survey_cpu.jsonl: 4 × 40
@@ -173,7 +167,7 @@ def all_pairs() -> list[tuple[str, str]]:
     """Every pair of robot geoms whose bodies are not parent and child (MuJoCo's default filter
     and ODE's "connected by a joint" rule): the 136 self pairs of ``self_collision='all'``."""
     m = mujoco.MjModel.from_xml_string(XML_PATH.read_text())
-    ids = [_id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in GEOM_NAMES]
+    ids = [name_id(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in GEOM_NAMES]
     out = []
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
@@ -241,7 +235,7 @@ def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
     m.opt.iterations = cfg.solver_iterations
     m.opt.ls_iterations = cfg.ls_iterations
     m.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
-    pd = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
+    pd = np.array([name_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
     m.actuator_gainprm[pd, 0] = cfg.kp
     m.actuator_biasprm[pd, 0] = 0.0
     m.actuator_biasprm[pd, 1] = -cfg.kp
@@ -250,7 +244,7 @@ def load_model(cfg: HumanoidConfig, *, damping_bank: bool = False,
     m.actuator_forcerange[pd] = (-cfg.torque_limit, cfg.torque_limit)
     m.actuator_ctrllimited[:] = 0
     if damping_bank:
-        bank = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "V" + n[1:])
+        bank = np.array([name_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "V" + n[1:])
                          for n in ACTUATOR_NAMES])
         m.actuator_gaintype[bank] = mujoco.mjtGain.mjGAIN_FIXED
         m.actuator_biastype[bank] = mujoco.mjtBias.mjBIAS_AFFINE
@@ -299,34 +293,24 @@ def set_contact_params(m: mujoco.MjModel, setting: dict) -> None:
         m.pair_solreffriction[:] = setting["solreffriction"] or (0.0, 0.0)
 
 
-def _id(m: mujoco.MjModel, obj, name: str) -> int:
+def name_id(m: mujoco.MjModel, obj, name: str) -> int:
+    """The id of the model's object of type ``obj`` named ``name`` (ValueError if none)."""
     i = mujoco.mj_name2id(m, obj, name)
     if i < 0:
         raise ValueError(f"humanoid.xml: no {obj.name} named {name!r}")
     return i
 
 
-def contact_slot_geoms(mx: mjx.Model) -> np.ndarray:
-    """(ncon, 2) geom ids of every MJX-JAX contact slot.
-
-    The slot layout of ``mjx.collision`` is static: it depends only on the model (its geom pairs
-    grouped by collision function, each pair repeated by the function's contact count). We read
-    it by jitting a function that returns only ``contact.geom``; XLA folds everything else away.
-    """
-    d = mjx.make_data(mx, impl="jax")
-    geom = jax.jit(lambda m_, d_: mjx.collision(m_, d_)._impl.contact.geom)(mx, d)
-    return np.asarray(geom)
-
-
 def make_indices(m: mujoco.MjModel, slot_geoms: np.ndarray | None) -> Indices:
     """Resolve the names of :data:`BODY_NAMES`, :data:`JOINT_NAMES`, … to index arrays
-    (slot_geoms: :func:`contact_slot_geoms`, or None where no MJX slots exist: the native
-    backend, whose floor_slots are then a placeholder)."""
-    jnt = np.array([_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES])
-    body = np.array([_id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in BODY_NAMES])
-    act = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
-    root = _id(m, mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
-    floor = _id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
+    (slot_geoms: the MJX contact slots' geom pairs, :func:`dcob_jax.humanoid.mjx_tick.
+    contact_slot_geoms`, or None where no MJX slots exist: the native backend, whose floor_slots
+    are then a placeholder)."""
+    jnt = np.array([name_id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in JOINT_NAMES])
+    body = np.array([name_id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in BODY_NAMES])
+    act = np.array([name_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in ACTUATOR_NAMES])
+    root = name_id(m, mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
+    floor = name_id(m, mujoco.mjtObj.mjOBJ_GEOM, FLOOR_GEOM)
     if sorted(act) != list(range(NUM_JOINTS)):
         raise ValueError("humanoid.xml: expected the actuators A0…A16 first, one per joint")
     if np.any(m.actuator_trnid[act, 0] != jnt):
@@ -366,105 +350,3 @@ def make_indices(m: mujoco.MjModel, slot_geoms: np.ndarray | None) -> Indices:
         body=body, floor_slots=floor_slots,
         head_pos=m.body_pos[head].copy(), neck_pos=m.jnt_pos[neck].copy(),
         neck_axis=m.jnt_axis[neck].copy(), head_ipos=m.body_ipos[head].copy())
-
-
-def make_physics(cfg: HumanoidConfig) -> Physics:
-    """Build the C model, the MJX model (``impl='jax'``, once) and the index arrays.
-
-    For a bare throughput benchmark: ``phys = make_physics(cfg)``, ``d = initial_data(phys)``,
-    then :func:`physics_tick` (or ``jax.jit(jax.vmap(lambda d: mjx.step(phys.mjx_model, d)))``).
-    """
-    m = load_model(cfg)
-    mx = mjx.put_model(m, impl="jax")
-    return Physics(m, mx, make_indices(m, contact_slot_geoms(mx)))
-
-
-def physics_tick(mx: mjx.Model, d: mjx.Data, ctrl, substeps: int) -> mjx.Data:
-    """``substeps`` bare ``mjx.step`` calls under a constant ctrl (nu,), one world, in one
-    ``lax.scan``: the baseline of the throughput comparison (the task's tick adds only flag and
-    reward arithmetic to this). Batch it at the top: ``jax.jit(jax.vmap(partial(physics_tick,
-    phys.mjx_model, substeps=25), in_axes=(0, 0)))``."""
-    d = d.replace(ctrl=ctrl)
-    return jax.lax.scan(lambda d_, _: (mjx.step(mx, d_), None), d, None, length=substeps)[0]
-
-
-def initial_data(phys: Physics) -> mjx.Data:
-    """The standing pose at rest (§3.5): qpos0 of the XML, i.e. all joints 0, torso COM at
-    (0, 0, 0.242095), orientation (1, 0, 0, 0); zero velocities and controls."""
-    return mjx.make_data(phys.mjx_model, impl="jax")
-
-
-# --------------------------------------------------------------------------------------------
-# Small kinematics of the state vector and the head (pure, one world)
-# --------------------------------------------------------------------------------------------
-
-
-def quat_rotate(quat, v):
-    """R(quat)·v for a unit quaternion (w, x, y, z), body → world; shapes (4,), (3,) → (3,)."""
-    w, u = quat[0], quat[1:]
-    t = 2.0 * jnp.cross(u, v)
-    return v + w * t + jnp.cross(u, t)
-
-
-def world_angular_velocity(quat, omega_local):
-    """ω_world = R(quat)·ω_local (§8): the free joint's qvel[3:6] is in the body frame."""
-    return quat_rotate(quat, omega_local)
-
-
-def _axis_rotate(axis, angle, v):
-    """Rodrigues: rotation of v about the unit axis by angle."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    return v * c + jnp.cross(axis, v) * s + axis * jnp.dot(axis, v) * (1.0 - c)
-
-
-def head_com(idx: Indices, qpos, qvel):
-    """The head (L1) COM c1 and its world velocity ċ1 from qpos, qvel; shapes (3,), (3,).
-
-    The same kinematics as MuJoCo's (xipos[head], and the linear part of the COM velocity) for
-    the chain world → free joint → L0 → J0 → L1: with p0, R0 the torso pose, b the head's body
-    position, a, u the neck anchor and axis in the head frame, q0 the neck angle:
-    anchor = p0 + R0·(b + a), c1 = anchor + R0·Rot(u, q0)·(ipos − a),
-    ċ1 = v0 + ω0 × (c1 − p0) + (R0·u·q̇0) × (c1 − anchor), ω0 = R0·ω_local.
-    Used on the post-step qpos/qvel (the spec's reference semantics for head quantities).
-    """
-    dtype = qpos.dtype
-    b, a, u, ip = (jnp.asarray(x, dtype) for x in (idx.head_pos, idx.neck_pos, idx.neck_axis,
-                                                   idx.head_ipos))
-    r, dr = idx.root_qpos, idx.root_dof
-    p0, quat0 = qpos[r:r + 3], qpos[r + 3:r + 7]
-    v0, w_local = qvel[dr:dr + 3], qvel[dr + 3:dr + 6]
-    q0, dq0 = qpos[idx.qpos_adr[0]], qvel[idx.dof_adr[0]]
-    anchor = p0 + quat_rotate(quat0, b + a)
-    c1 = anchor + quat_rotate(quat0, _axis_rotate(u, q0, ip - a))
-    w0 = quat_rotate(quat0, w_local)
-    w_neck = quat_rotate(quat0, u) * dq0
-    c1_dot = v0 + jnp.cross(w0, c1 - p0) + jnp.cross(w_neck, c1 - anchor)
-    return c1, c1_dot
-
-
-def state_vector(idx: Indices, qpos, qvel):
-    """The 21-D state x of eq. 27 (§8): (c0z, quat (w,x,y,z), q1…q5, ċ0 (world), ω (world),
-    q̇1…q̇5); torso quantities of the free joint (its body frame is the torso COM)."""
-    r, dr = idx.root_qpos, idx.root_dof
-    quat = qpos[r + 3:r + 7]
-    return jnp.concatenate([
-        qpos[r + 2:r + 3], quat, qpos[idx.q5_qpos],
-        qvel[dr:dr + 3], world_angular_velocity(quat, qvel[dr + 3:dr + 6]), qvel[idx.q5_dof]])
-
-
-def control_targets(idx: Indices, q17, ref, flags):
-    """The 17 PD targets of a tick, in joint order J0…J16 (§4, §9, §11.2).
-
-    ref (5,) is the target of q1…q5, mirrored by T. ``flags`` (:class:`dcob_jax.environment.
-    StepFlags`): the 7 uncontrolled joints get target 0 ('hold_zero') or, with
-    ``free_uncontrolled``, their current angle q17 at the tick start ('free'). With
-    ``own_reference`` ref is read as C_p(x) + Δq and every driven joint j gets q_j + (T·Δq)_j —
-    its own current angle plus the displacement, the original's per-tick grid command; without
-    it the mirrored joints get the left side's value T·ref.
-    """
-    t = jnp.asarray(idx.mirror, q17.dtype)
-    ctl = jnp.asarray(idx.controlled_mask, q17.dtype)
-    free, own = flags.free_uncontrolled, flags.own_reference
-    driven = jnp.where(own, ctl * q17 + t @ (ref - q17[jnp.asarray(CONTROLLED)]), t @ ref)
-    rest = jnp.where(free, q17, jnp.zeros_like(q17)) * (1.0 - ctl)
-    return driven + rest

@@ -1,4 +1,5 @@
-"""The humanoid's physics tick on native MuJoCo (the C engine) across CPU threads (issue 13).
+"""The humanoid's physics tick on native MuJoCo (the C engine) across CPU threads (issue 13):
+backend ``'native'`` of :mod:`dcob_jax.humanoid.backends`, its task built by :func:`make_task`.
 
 One formulation for both engines (`humanoid.md` §5.2). MJX-JAX's ``implicitfast`` step solves
 (M + δt·K_d)·Δv = δt·(clip(K_p·(target − q) − K_d·q̇, ±limit) + the other forces), adding the
@@ -15,7 +16,7 @@ with plain MuJoCo elements, no plugin:
 It reproduces the spec's MJX-JAX neck-step vector (§14.3) to 10⁻⁶ (a regression test pins it).
 The ``skyai`` preset (explicit PD, ``Euler``) needs no change: its C and MJX-JAX steps agree.
 
-The tick itself (:func:`make_tick`) is a host function over a whole batch of worlds: one call
+The tick itself (:class:`Tick`) is a host function over a whole batch of worlds: one call
 of ``mujoco.rollout`` runs ``substeps`` physics steps of every world on a persistent thread pool
 (no Python per world or per step) and returns, per physics step, what the task's pure reward
 and flag functions need: post-step qpos and qvel, the four touch bodies' floor distances from
@@ -30,15 +31,21 @@ whatever JAX's float width.
 
 from __future__ import annotations
 
+import functools
 import threading
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import rollout
 
-from dcob_jax.humanoid.config import HumanoidConfig
+from dcob_jax.environment import Task
 from dcob_jax.humanoid import model as hm
+from dcob_jax.humanoid import world
+from dcob_jax.humanoid.config import HumanoidConfig
+from dcob_jax.humanoid.rewards import after_physics_step
 
 STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS
 DISTANCE_CUTOFF = 0.05  # m; the distance sensors report min(distance, cutoff)
@@ -102,14 +109,15 @@ class Layout(NamedTuple):
 
 def layout(m: mujoco.MjModel) -> Layout:
     """Resolve the C model's names to offsets, once."""
-    sid = lambda n: int(m.sensor_adr[hm._id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)])  # noqa: E731
+    sid = lambda n: int(m.sensor_adr[hm.name_id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)])  # noqa: E731
     t = mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_TIME)
     return Layout(
         nstate=mujoco.mj_stateSize(m, STATE_SPEC), nq=m.nq, nv=m.nv, nu=m.nu, qpos=t,
         qvel=t + m.nq,
         dist=np.array([sid(f"floor_{hm.BODY_NAMES[b]}") for b in hm.TOUCH_LINKS]),
         force=np.array([sid(f"u_{a}") for a in hm.ACTUATOR_NAMES]),
-        act_pd=np.array([hm._id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a) for a in hm.ACTUATOR_NAMES]))
+        act_pd=np.array([hm.name_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, a)
+                         for a in hm.ACTUATOR_NAMES]))
 
 
 def initial_state(m: mujoco.MjModel) -> np.ndarray:
@@ -199,3 +207,106 @@ def with_physics(m: mujoco.MjModel, bits: np.ndarray, qpos=None, qvel=None) -> n
     if qvel is not None:
         s[lay.qvel:lay.qvel + lay.nv] = qvel
     return to_bits(s)
+
+
+# ----- the task on C MuJoCo (backend 'native', dcob_jax.humanoid.backends) -------------------
+
+
+class NativeData(NamedTuple):
+    """The physics state of one world on the native backend.
+
+    bits: (2·nstate,) uint32, the exact float64 FULLPHYSICS vector of the C model (the whole
+          state: warm start is disabled there); qpos, qvel: its post-step values in the task's
+          dtype, for observe and the targets.
+    """
+
+    bits: jnp.ndarray
+    qpos: jnp.ndarray
+    qvel: jnp.ndarray
+
+
+def callback_tick(tick: Tick):
+    """``physics(bits, target, on) -> (bits', qpos, qvel, dist, force)``: the C tick of
+    :class:`Tick` behind ``jax.pure_callback``; vmap hands it the whole batch at once, and ``on``
+    says which worlds to simulate (the others are skipped: see Task.step_masked).
+
+    In float32 the arrays cross as they are. In float64 they cross as raw uint32 bits both ways:
+    the callback's thread does not see a scoped x64 switch (``jax.enable_x64``) and would round
+    them to float32.
+    """
+    lay, s = tick.lay, tick.substeps
+    sizes = ((s, lay.nq), (s, lay.nv), (s, len(lay.dist)), (s, len(lay.force)))
+
+    def host_tick(wide, bits_h, target_h, on_h):
+        if not wide:
+            return tick(bits_h, np.asarray(target_h), np.float32, active=on_h)
+        target_h = np.ascontiguousarray(target_h).view(np.float64)[..., 0]
+        out = tick(bits_h, target_h, np.float64, active=on_h)
+        return (out[0], *(np.ascontiguousarray(a)[..., None].view(np.uint32) for a in out[1:]))
+
+    def physics(bits, target, on):
+        wide = np.dtype(target.dtype) == np.float64
+        if wide:
+            shapes = [jax.ShapeDtypeStruct(z + (2,), jnp.uint32) for z in sizes]
+            target = jax.lax.bitcast_convert_type(target, jnp.uint32)  # (..., 17, 2)
+        else:
+            shapes = [jax.ShapeDtypeStruct(z, target.dtype) for z in sizes]
+        shapes = (jax.ShapeDtypeStruct(bits.shape, jnp.uint32), *shapes)
+        out = jax.pure_callback(functools.partial(host_tick, wide), shapes, bits, target, on,
+                                vmap_method="broadcast_all")
+        if wide:
+            out = (out[0], *(jax.lax.bitcast_convert_type(a, jnp.float64) for a in out[1:]))
+        return out
+
+    return physics
+
+
+def standing_data(m: mujoco.MjModel):
+    """``initial() -> NativeData``: the standing pose at rest (§3.5), its qpos/qvel in the
+    task's float width (which follows JAX's x64 switch at the call)."""
+    lay = layout(m)
+    s0 = initial_state(m)
+    bits0 = to_bits(s0)
+    qpos0 = s0[lay.qpos:lay.qpos + lay.nq]
+    qvel0 = s0[lay.qvel:lay.qvel + lay.nv]
+
+    def initial():
+        dtype = jnp.zeros(()).dtype
+        return NativeData(jnp.asarray(bits0), jnp.asarray(qpos0, dtype), jnp.asarray(qvel0, dtype))
+
+    return initial
+
+
+def make_task(cfg: HumanoidConfig, phys=None, threads: int = 1) -> Task:
+    """The task on C MuJoCo in the shared formulation, ``threads`` CPU threads for the batch
+    (``phys``, an MJX model, is not used): the tick's physics steps of the whole batch in one
+    ``jax.pure_callback`` into :class:`Tick`; the task arithmetic is the same as on MJX-JAX."""
+    del phys
+    m = native_model(cfg)
+    tick = Tick(m, cfg.substeps, threads)
+    physics = callback_tick(tick)
+    standing = standing_data(m)
+    # indices of the C model (qpos/qvel layout equals the MJX model's: same XML bodies/joints)
+    idx = hm.make_indices(m, None)
+
+    def step_masked(state: world.HumanoidState, ref, flags, on):
+        """One 5-ms tick (§9, §10.6 steps 2–3), its physics on C MuJoCo where ``on``."""
+        data, target = world.tick_start(idx, state, standing(), ref, flags)
+        bits, qpos, qvel, dist, u = physics(data.bits, target, on)
+
+        def physics_step(c, obs):
+            qp, qv, fd, uu = obs
+            return after_physics_step(cfg, idx, c, state.c1z0, state.ret, qp, qv, fd, uu), None
+
+        c0 = world.tick_carry(state, data.qpos.dtype)
+        c, _ = jax.lax.scan(physics_step, c0, (qpos, qvel, dist, u))
+        return world.end_tick(state, NativeData(bits, qpos[-1], qvel[-1]), c)
+
+    def step(state: world.HumanoidState, ref, flags):
+        return step_masked(state, ref, flags, jnp.ones((), bool))
+
+    info = world.task_info(
+        cfg, "native", threads=threads, engine=f"mujoco {mujoco.__version__}",
+        formulation=("Euler + joint damping K_d + K_d·q̇ actuators (native.py)"
+                     if cfg.pd_integration == "implicit" else "as MJX"))
+    return world.make_humanoid_task(cfg, idx, standing, step, info, step_masked=step_masked)

@@ -38,6 +38,7 @@ import numpy as np
 from dcob_jax import action_sets as asets
 from dcob_jax.learner import boltzmann, q_lambda
 from dcob_jax.dcob import nearest_bf_distances
+from dcob_jax.humanoid.backends import backend as find_backend
 from dcob_jax.humanoid.config import HumanoidConfig
 from dcob_jax.ngnet import BasisSet, features, to_device
 
@@ -161,10 +162,12 @@ class ActionSetup(NamedTuple):
 
 def action_setup(cfg: HumanoidConfig, action_set: str, bf, *, backend: str = "native",
                  phys=None) -> ActionSetup:
-    """The task, basis set and action-set data a saved learner's decisions need."""
+    """The task, basis set and action-set data a saved learner's decisions need (``backend``: a
+    name of :data:`dcob_jax.humanoid.backends.BACKENDS`, checked before anything is built)."""
     from dcob_jax.experiments import humanoid_action_sets
     from dcob_jax.humanoid import env as henv
 
+    find_backend(backend)
     basis = humanoid_basis(bf)
     specs = humanoid_action_sets([action_set], cfg)
     n_act = asets.num_actions(specs[0], basis.num_units)

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax.humanoid.config import HumanoidConfig
+from dcob_jax.humanoid import kinematics as kin
 from dcob_jax.humanoid import model as hm
 
 # ----- the contact low-pass filter of §7 ------------------------------------------------------
@@ -228,13 +229,13 @@ def after_physics_step(cfg: HumanoidConfig, idx: hm.Indices, c: StepCarry, c1z0,
     r_sc = step_cost(u, jnp.asarray(idx.act5), dt, cfg.step_cost)
     is_jumped = c.is_jumped
     if cfg.task == "jump":
-        c1, c1_dot = hm.head_com(idx, qpos, qvel)
+        c1, c1_dot = kin.head_com(idx, qpos, qvel)
         r, r_jp = jump_reward(c1[2], c1_dot[2], c1z0, touch[hm.L_FOOT] | touch[hm.R_FOOT],
                               r_sc, r_fd, dt)
         is_jumped = is_jumped | (r_jp > 0.0)
         quat = qpos[r0 + 3:r0 + 7]
         v = jnp.concatenate([qvel[dr0:dr0 + 3],
-                             hm.world_angular_velocity(quat, qvel[dr0 + 3:dr0 + 6]),
+                             kin.world_angular_velocity(quat, qvel[dr0 + 3:dr0 + 6]),
                              qvel[idx.q5_dof]])
         event = jump_end(fallen, touch[hm.L_FOOT], touch[hm.R_FOOT], is_jumped,
                          stationary(v, cfg.stationary_test))

@@ -45,7 +45,7 @@ from dcob_jax.results.io import RunResult, atomic_json, environment_info, save_r
 from dcob_jax.runner.checkpoint import fingerprint, load_checkpoint, save_checkpoint
 from dcob_jax.runner.experiment import WORLD_AXIS, Experiment
 from dcob_jax.runner.loop import batched_chunk, batched_init, result_from_state, world_mesh
-from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress, fixed_share_for
+from dcob_jax.runner.progress import ChunkReport, _ChunkReporter, _Progress
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -109,7 +109,7 @@ def run(exp: Experiment, *, out_dir: str | None = None, name: str = "run",
     chunks_written, synced = chunks_done, True  # synced: the batch holds ``chunks_done`` chunks
     bar.update(int(full.learner.n_eps.sum()), chunks_done)
     reporter = (None if on_chunk is None else
-                _ChunkReporter(w, program, full, slots_per_chunk, fixed_share_for(exp.metadata)))
+                _ChunkReporter(w, program, full, slots_per_chunk))
 
     def save(info_now):
         nonlocal chunks_written

@@ -6,11 +6,12 @@ The remaining time of the chunk line follows the tail of a run: learners finish 
 times, a batch's tick gets cheaper as they do, and the last learners set the end. Each learner's
 ticks left are its remaining episodes at the mean length of its last 100, and a tick with n
 learners still running is modelled as costing c0 + c1·n, scaled from the last chunk's measured
-tick (:func:`tail_eta_s`). On the native backend finished learners stop costing physics and
-decisions, and c0 ≈ 4·c1 was measured (≈ 2 ms per tick whatever the batch plus ≈ 0.5 ms per
-learner: docs/humanoid_throughput.md, "The tail of a run"); a batched JAX program steps its
-whole (compacted) batch every tick, so there the slowest learner's ticks at the current tick
-cost are the estimate (``fixed_share`` = ∞, an upper bound where compaction shrinks the batch)."""
+tick (:func:`tail_eta_s`). The task's engine says c0/c1 (``Task.fixed_cost_share``): where
+finished learners stop costing physics and decisions it was measured (the humanoid's native
+backend: c0 ≈ 4·c1, docs/humanoid_throughput.md, "The tail of a run"); a batched JAX program
+steps its whole (compacted) batch every tick, so there the slowest learner's ticks at the
+current tick cost are the estimate (``fixed_share`` = ∞, an upper bound where compaction
+shrinks the batch)."""
 
 from __future__ import annotations
 
@@ -24,12 +25,9 @@ from dcob_jax.learner.program import LearnerProgram
 from dcob_jax.runner.experiment import Worlds
 
 
-NATIVE_FIXED_SHARE = 4.0  # c0 / c1 of a native tick (measured; see the module docstring)
-
-
-def fixed_share_for(metadata: dict | None) -> float:
-    """c0 / c1 of a tick for a run of this metadata: measured for the native backend, ∞ otherwise."""
-    return NATIVE_FIXED_SHARE if (metadata or {}).get("backend") == "native" else float("inf")
+# Transitional: parts.py's per-part estimate imports this name until it reads
+# dcob_jax.humanoid.backends.BACKENDS["native"].fixed_cost_share (the one source); then it goes.
+NATIVE_FIXED_SHARE = 4.0
 
 
 def learner_ticks_left(completed, ep_len, budget: int, *, steps_per_tick: int = 1,
@@ -126,12 +124,12 @@ class ChunkReport(NamedTuple):
 
 
 class _ChunkReporter:
-    def __init__(self, worlds: Worlds, program: LearnerProgram, full, slots_per_chunk: int,
-                 fixed_share: float = float("inf")):
+    def __init__(self, worlds: Worlds, program: LearnerProgram, full, slots_per_chunk: int):
         self.w, self.dt = worlds, float(program.task.dt)
         self.episodes = program.episodes
         self.steps_per_tick, self.in_flight = program.steps_per_slot, program.episodes_in_flight
-        self.slots, self.fixed_share = slots_per_chunk, fixed_share
+        # c0 / c1 of a tick, as the task's engine measured it (∞: a batched JAX program)
+        self.slots, self.fixed_share = slots_per_chunk, float(program.task.fixed_cost_share)
         self.n0 = full.learner.n_eps.copy()
         self.prev = full.learner.n_eps.copy()
         self.prev_run_s = 0.0
