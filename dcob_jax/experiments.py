@@ -180,7 +180,9 @@ def humanoid_experiment(cfg: HumanoidConfig | str = "crawl", *, preset: str = "p
     deprecated name of ``steps_per_tick``. :func:`task_experiment` of the 'crawl' or 'jump' task.
     """
     check_episodes_in_flight(episodes_in_flight)
-    check_choice("backend", backend, ("mjx", "native"))
+    from dcob_jax.humanoid.backends import backend as find_backend
+
+    find_backend(backend)  # the registry's one-line error, before anything is built
     check_choice("decisions", decisions, ("auto",) + DECISIONS)
     check_positive_int("threads", threads)
     steps_per_tick = _renamed_steps_per_tick(steps_per_tick, steps_per_slot)
