@@ -12,8 +12,7 @@ import os
 import shutil
 import sys
 
-# The humanoid's physics backends, as every command names them (--backend).
-BACKENDS = ("mjx", "native")
+from dcob_jax.humanoid.backends import BACKENDS  # noqa: F401  (the commands' --backend; no JAX)
 
 
 class UsageError(ValueError):

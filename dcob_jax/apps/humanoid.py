@@ -51,8 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slots-per-chunk", action=DeprecatedAlias, of=ticks)
     p.add_argument("--devices", type=devices_flag, default=None, metavar="all",
                    help="'all': shard the worlds over every local device (default: one device)")
-    p.add_argument("--backend", default="mjx", choices=BACKENDS,
-                   help="physics: MJX-JAX (GPU or CPU) or native MuJoCo on CPU threads")
+    p.add_argument("--backend", default="mjx", choices=tuple(BACKENDS),
+                   help="physics: " + "; ".join(f"{b.name}: {b.summary}" for b in BACKENDS.values()))
     p.add_argument("--threads", type=int_at_least(1), default=None, metavar="N",
                    help="native: physics threads, at most the CPUs it may use (default: all of them)")
     p.add_argument("--cpus", type=cpu_list, default=None, metavar="LIST",
@@ -168,7 +168,7 @@ def _one(args, out: str, cfg, names, overrides: dict, threads: int) -> int:
     runs.claim(exp, args, out, args.task, need=("_theta.npz",))
     t0 = time.perf_counter()
     print(f"[{args.task}] {len(names) * len(args.seeds)} learners, "
-          f"backend {args.backend}" + (f" ({threads} threads)" if args.backend == "native" else "")
+          f"backend {args.backend}" + (f" ({threads} threads)" if BACKENDS[args.backend].uses_threads else "")
           + (f", on CPUs {args.cpus}" if args.cpus else "")
           + f", E = {args.episodes_in_flight}, {decisions} decisions, physics {cfg.physics_dt * 1e3:g} ms, "
           f"contacts {cfg.self_collision}, Newton {cfg.solver_iterations}/{cfg.ls_iterations}",

@@ -40,7 +40,7 @@ import os
 import sys
 import time
 
-from dcob_jax.apps.common import (DeprecatedAlias, Formatter, Parser, UsageError, cpu_numerics,
+from dcob_jax.apps.common import (BACKENDS, DeprecatedAlias, Formatter, Parser, UsageError, cpu_numerics,
                                   quiet_warp, run_command)
 from dcob_jax.apps.ngnet_em_checks import (DATA_FLAGS, FIT_FLAGS, MAX_SECONDS, check_args,
                                            checkpoint_path, data_path, identity, output_stem)
@@ -66,7 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=None, metavar="N",
                    help="episodes simulated at once (default: all)")
     backend = p.add_argument("--backend", default="mjx", metavar="B",
-                             help="data simulator: 'mjx' (the GPU's) or 'native' (C MuJoCo, same physics)")
+                             help="data simulator: " + "; ".join(f"{b.name}: {b.summary}"
+                                                                  for b in BACKENDS.values()))
     p.add_argument("--engine", action=DeprecatedAlias, of=backend)
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="CPU threads of the native engine")

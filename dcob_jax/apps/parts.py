@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 
-from dcob_jax.apps.common import DeprecatedAlias, UsageError, compact
+from dcob_jax.apps.common import BACKENDS, DeprecatedAlias, UsageError, compact
 from dcob_jax.apps.out_folder import lock_holder
-from dcob_jax.runner.progress import NATIVE_FIXED_SHARE, learner_ticks_left, tail_eta_s
+from dcob_jax.runner.progress import learner_ticks_left, tail_eta_s
 
 # flags a part gets from the parent rather than from the user's command line
 PARENT_FLAGS = ("help", "parts", "seeds", "out", "cpus", "threads", "quiet")
@@ -87,7 +87,7 @@ def plan(args: argparse.Namespace, out: str, usable: list[int]) -> list[dict]:
     """The parts of ``args.parts``, checked before anything starts: [{seeds, dir, cpus, threads}].
     Every problem is a UsageError naming the flag."""
     n = args.parts
-    if args.backend != "native":
+    if not BACKENDS[args.backend].uses_threads:
         raise UsageError(f"--parts: runs the figure as native-backend processes on CPU cores; add "
                          f"--backend native (got --backend {args.backend})")
     if n > len(args.seeds):
@@ -253,7 +253,7 @@ class _Watch:
             if not np.any(left != 0):
                 etas.append(0.0)  # finished (or every learner diverged)
             elif d in self.tick and running:
-                etas.append(tail_eta_s(left, self.tick[d], running, NATIVE_FIXED_SHARE))
+                etas.append(tail_eta_s(left, self.tick[d], running, BACKENDS["native"].fixed_cost_share))
             else:
                 etas.append(float("nan"))  # no chunk timed yet since this command started
         eta = max(etas) if etas and all(np.isfinite(etas)) else float("nan")

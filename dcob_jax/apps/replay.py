@@ -57,7 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = p.add_argument_group("the replay")
     run.add_argument("--seconds", type=float, help="stop after this much simulated time "
                                                    "(default: at the episode's end)")
-    run.add_argument("--backend", default="native", help=" | ".join(BACKENDS))
+    run.add_argument("--backend", default="native", metavar="|".join(BACKENDS),
+                     help="physics: " + "; ".join(f"{b.name}: {b.summary}" for b in BACKENDS.values()))
     run.add_argument("--policy", default="greedy", help="greedy | boltzmann")
     run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the learner's final one)")
     run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")

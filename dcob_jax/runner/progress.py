@@ -25,11 +25,6 @@ from dcob_jax.learner.program import LearnerProgram
 from dcob_jax.runner.experiment import Worlds
 
 
-# Transitional: parts.py's per-part estimate imports this name until it reads
-# dcob_jax.humanoid.backends.BACKENDS["native"].fixed_cost_share (the one source); then it goes.
-NATIVE_FIXED_SHARE = 4.0
-
-
 def learner_ticks_left(completed, ep_len, budget: int, *, steps_per_tick: int = 1,
                        in_flight: int = 1, recent: int = 100, skip=None) -> np.ndarray:
     """Each learner's remaining ticks: its remaining episodes at the mean length of its last
