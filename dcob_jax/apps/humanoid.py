@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--devices", type=devices_flag, default=None, metavar="all",
                    help="'all': shard the worlds over every local device (default: one device)")
     p.add_argument("--backend", default="mjx", choices=tuple(BACKENDS),
-                   help="physics: " + "; ".join(f"{b.name}: {b.summary}" for b in BACKENDS.values()))
+                   help="the physics engine (native: C MuJoCo on CPU threads; mjx: MJX-JAX)")
     p.add_argument("--threads", type=int_at_least(1), default=None, metavar="N",
                    help="native: physics threads, at most the CPUs it may use (default: all of them)")
     p.add_argument("--cpus", type=cpu_list, default=None, metavar="LIST",

@@ -66,8 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=None, metavar="N",
                    help="episodes simulated at once (default: all)")
     backend = p.add_argument("--backend", default="mjx", metavar="B",
-                             help="data simulator: " + "; ".join(f"{b.name}: {b.summary}"
-                                                                  for b in BACKENDS.values()))
+                             help="the engine that simulates the data (native: C MuJoCo; mjx: MJX-JAX)")
     p.add_argument("--engine", action=DeprecatedAlias, of=backend)
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="CPU threads of the native engine")

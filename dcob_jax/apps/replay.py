@@ -58,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seconds", type=float, help="stop after this much simulated time "
                                                    "(default: at the episode's end)")
     run.add_argument("--backend", default="native", metavar="|".join(BACKENDS),
-                     help="physics: " + "; ".join(f"{b.name}: {b.summary}" for b in BACKENDS.values()))
+                     help="the physics engine (native: C MuJoCo on CPU threads; mjx: MJX-JAX)")
     run.add_argument("--policy", default="greedy", help="greedy | boltzmann")
     run.add_argument("--tau", type=float, help="Boltzmann temperature (default: the learner's final one)")
     run.add_argument("--policy-seed", type=int, default=0, help="PRNG seed of Boltzmann choices")
