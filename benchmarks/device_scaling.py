@@ -19,33 +19,34 @@ from dcob_jax import runner
 from dcob_jax.experiments import humanoid_experiment, nav_experiment
 
 
-def measure(make_exp, n_dev: int, worlds: int, slots: int, mode: str, task: str, out, repeats):
-    exp = make_exp(worlds)
-    mesh = runner.world_mesh(jax.devices()[:n_dev])
+def measure(make_exp, n_dev: int, learners: int, ticks: int, mode: str, task: str, out, repeats):
+    exp = make_exp(learners)
+    mesh = runner.learner_mesh(jax.devices()[:n_dev])
     P = jax.sharding.PartitionSpec
     if mesh is None:
         put = jax.device_put
         shared = exp.shared
     else:
-        sh = jax.sharding.NamedSharding(mesh, P(runner.WORLD_AXIS))
+        sh = jax.sharding.NamedSharding(mesh, P(runner.LEARNER_AXIS))
         put = lambda t: jax.device_put(t, sh)  # noqa: E731
         shared = jax.device_put(exp.shared, jax.sharding.NamedSharding(mesh, P()))
     keys, h, a = (put(jax.tree.map(np.asarray, t)) for t in exp.device_inputs())
     st0 = jax.block_until_ready(runner.batched_init(exp.program)(keys, h, a, shared))
-    compiled, compile_s = compile_aot(runner.batched_chunk(exp.program, slots, donate=False),
+    compiled, compile_s = compile_aot(runner.batched_chunk(exp.program, ticks, donate=False),
                                       st0, h, a, shared)
     med, times = time_call(compiled, st0, h, a, shared, repeats=repeats)
-    steps = exp.worlds.size * slots * exp.program.steps_per_slot
-    emit(dict(bench="device_scaling", task=task, mode=mode, devices=n_dev, worlds=exp.worlds.size,
-              slots=slots, compile_s=compile_s, run_s_median=med, run_s_all=times,
-              slot_steps_per_s=steps / med, worlds_x_slots_per_s=exp.worlds.size * slots / med), out)
+    steps = exp.learners.size * ticks * exp.program.steps_per_tick
+    # the keys are the results files' names ('worlds': learners, 'slots': ticks)
+    emit(dict(bench="device_scaling", task=task, mode=mode, devices=n_dev, worlds=exp.learners.size,
+              slots=ticks, compile_s=compile_s, run_s_median=med, run_s_all=times,
+              slot_steps_per_s=steps / med, worlds_x_slots_per_s=exp.learners.size * ticks / med), out)
 
 
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--per-device", type=int, default=1024)
     p.add_argument("--total", type=int, default=4096)
-    p.add_argument("--slots", type=int, default=200)
+    p.add_argument("--ticks", type=int, default=200)
     p.add_argument("--humanoid-bf", default=None)
     p.add_argument("--humanoid-per-device", type=int, default=256)
     p.add_argument("--repeats", type=int, default=3)
@@ -54,8 +55,8 @@ def main():
     counts = [n for n in (1, 2, 4, 8) if n <= jax.device_count()]
     nav = lambda w: nav_experiment("paper", action_sets=["DCOB"], seeds=w, episodes=50)  # noqa: E731
     for n in counts:
-        measure(nav, n, args.per_device * n, args.slots, "weak", "navigation", args.out, args.repeats)
-        measure(nav, n, args.total, args.slots, "strong", "navigation", args.out, args.repeats)
+        measure(nav, n, args.per_device * n, args.ticks, "weak", "navigation", args.out, args.repeats)
+        measure(nav, n, args.total, args.ticks, "strong", "navigation", args.out, args.repeats)
         if args.humanoid_bf:
             hum = lambda w: humanoid_experiment("crawl", action_sets=["DCOB"], seeds=w,  # noqa: E731
                                                 episodes=3, bf=args.humanoid_bf)

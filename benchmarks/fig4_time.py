@@ -22,19 +22,19 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--seeds", type=int, default=25)
     p.add_argument("--episodes", type=int, default=1000)
-    p.add_argument("--slots-per-chunk", type=int, default=4000)
+    p.add_argument("--ticks-per-chunk", type=int, default=4000)
     p.add_argument("--min-batch", type=int, default=16)
     p.add_argument("--no-compact", action="store_true")
     p.add_argument("--out", default=None)
     args = p.parse_args()
     t0 = time.perf_counter()
     exp = nav_experiment("paper", seeds=args.seeds, episodes=args.episodes)
-    res = runner.run(exp, slots_per_chunk=args.slots_per_chunk, progress=False,
+    res = runner.run(exp, ticks_per_chunk=args.ticks_per_chunk, progress=False,
                      compact=not args.no_compact, min_batch=args.min_batch)
     wall = time.perf_counter() - t0
     steps = int(res.ep_len.sum())
     decisions = int(res.ep_actions.sum())
-    emit(dict(bench="fig4_end_to_end", worlds=exp.worlds.size, seeds=args.seeds,
+    emit(dict(bench="fig4_end_to_end", worlds=exp.learners.size, seeds=args.seeds,
               episodes=args.episodes, compile_s=res.info["compile_s"], run_s=res.info["run_s"],
               init_s=res.info["init_s"], wall_s=wall, slots=res.info["slots"],
               batch_history=res.info["batch_history"], env_steps=steps, decisions=decisions,

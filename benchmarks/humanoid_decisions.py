@@ -8,7 +8,7 @@ comparison of every leaf of the resulting states.
     python -m benchmarks.humanoid_decisions --seeds 0-4 --ticks 2000      # from θ = 0
 
 ``--from DIR``: start from a crawl run's checkpoint (its settings: long-run physics, native
-backend, its seeds and slots per chunk, read from ``DIR/crawl.json``), which is where decisions
+backend, its seeds and ticks per chunk, read from ``DIR/crawl.json``), which is where decisions
 matter (learners past their first episodes, θ not zero). One JSON line per form: learners,
 ticks, compile time, median run time of ``--repeats``, ms per tick, decisions taken in the
 window, and whether the two forms' states are bitwise equal.
@@ -50,12 +50,12 @@ def main(argv=None) -> None:
     p.add_argument("--repeats", type=int, default=2)
     p.add_argument("--out", default="benchmarks/results/humanoid_decisions_cpu.jsonl")
     args = p.parse_args(argv)
-    slots = 8000
+    ticks_per_chunk = 8000  # as the run's
     seeds = parse_seeds(args.seeds)
     if args.src:
         meta = json.load(open(os.path.join(args.src, "crawl.json")))
         seeds = list(meta["metadata"]["seeds"])
-        slots = int(meta["slots_per_chunk"])
+        ticks_per_chunk = int(meta["slots_per_chunk"])  # the results file's name of the key
     cfg = humanoid_config("crawl", "paper", **LONG_RUN)
     exp = humanoid_experiment(cfg, seeds=seeds, backend="native", threads=1, decisions="gathered")
     prog = exp.program
@@ -63,7 +63,8 @@ def main(argv=None) -> None:
     state = jax.tree.map(np.asarray, loop.batched_init(prog)(*inputs, exp.shared))
     chunk0 = 0
     if args.src:
-        ck = load_checkpoint(os.path.join(args.src, "crawl.ckpt.npz"), state, loop.fingerprint(exp, slots))
+        ck = load_checkpoint(os.path.join(args.src, "crawl.ckpt.npz"), state,
+                             loop.fingerprint(exp, ticks_per_chunk))
         state, chunk0 = jax.tree.map(np.array, ck["state"]), ck["chunks"]
     hyper, aset = inputs[1], inputs[2]
     outs = {}
@@ -72,7 +73,7 @@ def main(argv=None) -> None:
                                     state, hyper, aset, exp.shared)
         med, times = time_call(fn, state, hyper, aset, exp.shared, repeats=args.repeats, warmup=0)
         outs[form] = jax.tree.map(np.asarray, fn(state, hyper, aset, exp.shared))
-        emit(dict(bench="humanoid_decisions", form=form, learners=int(exp.worlds.size),
+        emit(dict(bench="humanoid_decisions", form=form, learners=int(exp.learners.size),
                   seeds=seeds, start=f"{args.src} chunk {chunk0}" if args.src else "theta = 0",
                   ticks=args.ticks, compile_s=compile_s, run_s=med, run_s_all=times,
                   ms_per_tick=1e3 * med / args.ticks,
@@ -83,7 +84,7 @@ def main(argv=None) -> None:
         jax.tree_util.tree_leaves_with_path(outs["in_batch"]), jax.tree_util.tree_leaves(outs["take_put"]))
         if a.tobytes() != b.tobytes()]
     emit(dict(bench="humanoid_decisions", form="comparison", bitwise_equal=not diff,
-              differing_leaves=diff, ticks=args.ticks, learners=int(exp.worlds.size)), args.out)
+              differing_leaves=diff, ticks=args.ticks, learners=int(exp.learners.size)), args.out)
 
 
 if __name__ == "__main__":

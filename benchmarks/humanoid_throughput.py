@@ -91,7 +91,7 @@ def measure_pipeline(cfg, batch, ticks, repeats, bf, out, action_sets=("DCOB",))
     compiled, compile_s = compile_aot(chunk, st0, h, a, exp.shared)
     st1 = compiled(st0, h, a, exp.shared)
     med, times = time_call(compiled, st0, h, a, exp.shared, repeats=repeats, warmup=0)
-    w = exp.worlds.size
+    w = exp.learners.size
     decisions = _decisions(st1) - _decisions(st0)
     steps = w * ticks * cfg.substeps
     return emit(dict(bench="humanoid_pipeline", action_sets=list(action_sets), batch=w,
@@ -153,7 +153,7 @@ def inflight(args):
             st = jax.block_until_ready(compiled(st, h, a, exp.shared))
             run_s += time.perf_counter() - t
             chunks += 1
-        w = exp.worlds.size
+        w = exp.learners.size
         ticks = chunks * args.ticks
         steps = w * e * ticks * cfg.substeps
         done = int(np.asarray(st.learner.n_eps).sum()) - n0
@@ -193,14 +193,14 @@ def memory(args):
                                       episodes_in_flight=e, bf=args.bf)
             keys, h, a = exp.device_inputs()
             shape = jax.eval_shape(runner.batched_init(exp.program), keys, h, a, exp.shared)
-            per = _state_bytes(shape) // exp.worlds.size
-            slots = _state_bytes(shape.slots) // exp.worlds.size
-            trace = _state_bytes(shape.slots.trace) // exp.worlds.size
+            per = _state_bytes(shape) // exp.learners.size
+            slots = _state_bytes(shape.slots) // exp.learners.size
+            trace = _state_bytes(shape.slots.trace) // exp.learners.size
             emit(dict(bench="humanoid_state_memory", action_sets=list(sets), episodes_in_flight=e,
                       num_actions=exp.bundle.max_actions, num_bfs=exp.program.num_features,
                       episodes=args.episodes, bytes_per_learner=per, slot_bytes_per_learner=slots,
                       trace_bytes_per_learner=trace, theta_bytes=_state_bytes(shape.learner.theta)
-                      // exp.worlds.size, bytes_30_learners=30 * per), args.out)
+                      // exp.learners.size, bytes_30_learners=30 * per), args.out)
 
 
 def scaling(args):

@@ -7,6 +7,7 @@ received and the allowed values or range, so a command-line tool can print it as
 from __future__ import annotations
 
 import math
+import warnings
 from typing import Any
 
 import numpy as np
@@ -69,3 +70,16 @@ def check_intervals(name: str, intervals) -> None:
         raise ValueError(f"{name}: got {intervals!r}; expected a non-empty tuple of positive numbers")
     for g in intervals:
         check_range(name, g, 0.0, None, lo_open=True)
+
+
+def renamed_keyword(new: str, new_value: Any, old: str, old_value: Any, default: Any = None) -> Any:
+    """The value of keyword ``new`` where callers may still pass it under its deprecated name
+    ``old`` (``old_value`` None: not passed): ``old_value`` with a DeprecationWarning, or
+    ``new_value``; a ValueError if both were given (``new_value`` not its ``default``)."""
+    if old_value is None:
+        return new_value
+    if new_value != default:
+        raise ValueError(f"{old}: the deprecated name of {new}; got both, give {new} only")
+    warnings.warn(f"{old}= is deprecated; use {new}= (the same value)", DeprecationWarning,
+                  stacklevel=3)
+    return old_value

@@ -136,20 +136,7 @@ def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = Non
     if isinstance(smooth, bool) or not isinstance(smooth, (int, np.integer)) or smooth < 1:
         raise ValueError(f"smooth: got {smooth!r}; expected a positive integer (1: no smoothing)")
     fig, ax = plt.subplots(figsize=(9.5, 4.8), dpi=130)
-    for i, c in enumerate(curves):
-        style = _paper_style(c.name, i, len(curves))
-        label = f"{c.name} (n = {c.n}" + (f"; {c.diverged} diverged, excluded" if c.diverged else "") + ")"
-        if c.drawn == 0:
-            ax.plot([], [], label=label + ": no episode yet", **style)
-            continue
-        ep = np.arange(1, c.drawn + 1)
-        m = _smooth(c.mean, min(smooth, c.drawn))
-        hw = _smooth(np.nan_to_num(c.half_width), min(smooth, c.drawn))
-        marker = dict(marker="o", ms=3) if c.drawn <= 20 else {}
-        ax.plot(ep, m, label=label, **style, **marker)
-        if c.n > 1:
-            ax.fill_between(ep, m - hw, m + hw, alpha=0.15, color=style["color"], lw=0,
-                            zorder=style["zorder"] - 1)
+    _draw_curves(ax, curves, smooth)
     handles, labels = ax.get_legend_handles_labels()
     if any(c.n > 1 for c in curves):
         handles.append(Patch(color="0.5", alpha=0.3, lw=0))
@@ -165,12 +152,7 @@ def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = Non
         need = "all included learners" if min_learners is None else f"at least {min_learners} learners"
         handles.append(Patch(color="none"))
         labels.append(f"drawn where {need} completed the episode")
-    runs = sorted({c.n for c in curves})
-    head = f"{title} (cf. {figure}): mean over {runs[0] if len(runs) == 1 else f'{runs[0]}–{runs[-1]}'} runs"
-    if done < planned:
-        head += f" — partial: {done} of {planned} episodes"
-    note = f"centred moving average of {smooth} episodes" if smooth > 1 else "no smoothing"
-    ax.set_title(f"{head}\n{note}", fontsize=10)
+    ax.set_title(_paper_title(curves, figure, title, done, planned, smooth), fontsize=10)
     ax.set_xlabel("episode")
     ax.set_ylabel("return per episode")
     ax.set_xlim(1, max(planned if done < planned else drawn, 2))
@@ -180,6 +162,34 @@ def draw_paper_figure(result: RunResult, task: str, *, report: dict | None = Non
               frameon=False)  # outside the axes: it never hides a curve
     fig.tight_layout()
     return fig
+
+
+def _draw_curves(ax, curves, smooth: int) -> None:
+    """Each set's mean curve (moving average of ``smooth``) with its 95 % band, labelled."""
+    for i, c in enumerate(curves):
+        style = _paper_style(c.name, i, len(curves))
+        label = f"{c.name} (n = {c.n}" + (f"; {c.diverged} diverged, excluded" if c.diverged else "") + ")"
+        if c.drawn == 0:
+            ax.plot([], [], label=label + ": no episode yet", **style)
+            continue
+        ep = np.arange(1, c.drawn + 1)
+        m = _smooth(c.mean, min(smooth, c.drawn))
+        hw = _smooth(np.nan_to_num(c.half_width), min(smooth, c.drawn))
+        marker = dict(marker="o", ms=3) if c.drawn <= 20 else {}
+        ax.plot(ep, m, label=label, **style, **marker)
+        if c.n > 1:
+            ax.fill_between(ep, m - hw, m + hw, alpha=0.15, color=style["color"], lw=0,
+                            zorder=style["zorder"] - 1)
+
+
+def _paper_title(curves, figure: str, title: str, done: int, planned: int, smooth: int) -> str:
+    """The figure's title: what it shows over how many runs, partial or not, and the smoothing."""
+    runs = sorted({c.n for c in curves})
+    head = f"{title} (cf. {figure}): mean over {runs[0] if len(runs) == 1 else f'{runs[0]}–{runs[-1]}'} runs"
+    if done < planned:
+        head += f" — partial: {done} of {planned} episodes"
+    note = f"centred moving average of {smooth} episodes" if smooth > 1 else "no smoothing"
+    return f"{head}\n{note}"
 
 
 def figure_report(result: RunResult, *, task: str, out_dir: str, stem: str,

@@ -151,7 +151,7 @@ def run_fig4(es, here, preset="paper", bf="grid:0"):
             continue
         t0 = time.perf_counter()
         exp = nav_experiment(preset, seeds=25, episodes=1000, episodes_in_flight=e, bf=bf)
-        res = runner.run(exp, slots_per_chunk=4000 // e if e > 1 else 4000, progress=False,
+        res = runner.run(exp, ticks_per_chunk=4000 // e if e > 1 else 4000, progress=False,
                          checkpoint=False)
         assert res.info["complete"]
         np.savez_compressed(os.path.join(here, _stem(preset, e) + ".npz"), returns=res.returns,
@@ -260,7 +260,7 @@ def cost_per_e(es, here, repeats=3):
     times = {e: [] for e in es}
     for rep in range(repeats):
         for e in es:
-            res = runner.run(exps[e], slots_per_chunk=4000 // e, progress=False, checkpoint=False)
+            res = runner.run(exps[e], ticks_per_chunk=4000 // e, progress=False, checkpoint=False)
             times[e].append(res.info["run_s"])
             episodes = int(res.completed.sum())
     env = environment_info()

@@ -92,7 +92,7 @@ short-runs)
   ;;
 throughput)
   s fig4
-  timeout ${T_FIG4:-90} python3 -m benchmarks.fig4_time --no-compact --slots-per-chunk 40000 \
+  timeout ${T_FIG4:-90} python3 -m benchmarks.fig4_time --no-compact --ticks-per-chunk 40000 \
     --out "$OUT/fig4_gpu.jsonl" 2>&1 | WIDTH=300 quiet
   s humanoid scaling
   timeout ${T_HUM:-300} python3 -m benchmarks.humanoid_throughput scaling \
@@ -107,7 +107,7 @@ throughput)
     --out "$OUT/humanoid_drift_gpu.jsonl" 2>&1 | WIDTH=300 quiet
   s nav scaling
   timeout ${T_NAV:-50} python3 -m benchmarks.nav_throughput --batches ${NAV_BATCHES:-256,4096} \
-    --action-sets DCOB --slots 500 --out "$OUT/nav_gpu.jsonl" 2>&1 | quiet
+    --action-sets DCOB --ticks 500 --out "$OUT/nav_gpu.jsonl" 2>&1 | quiet
   ;;
 owed)
   s "pipeline 16384, 256, 1 (bare 1024 as the baseline)"

@@ -44,9 +44,9 @@ def _humanoid(task):
 
 
 CASES = {
-    "nav": (_nav, dict(slots_per_chunk=150)),
-    "nav_skyai": (_nav_skyai, dict(slots_per_chunk=400)),
-    "fig4": (_fig4, dict(slots_per_chunk=4000)),
-    "crawl": (_humanoid("crawl"), dict(slots_per_chunk=40)),
-    "jump": (_humanoid("jump"), dict(slots_per_chunk=40)),
+    "nav": (_nav, dict(ticks_per_chunk=150)),
+    "nav_skyai": (_nav_skyai, dict(ticks_per_chunk=400)),
+    "fig4": (_fig4, dict(ticks_per_chunk=4000)),
+    "crawl": (_humanoid("crawl"), dict(ticks_per_chunk=40)),
+    "jump": (_humanoid("jump"), dict(ticks_per_chunk=40)),
 }

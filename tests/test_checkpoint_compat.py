@@ -11,7 +11,7 @@ from dcob_jax import runner
 from dcob_jax.experiments import nav_experiment
 
 CHECKPOINT = os.path.join(os.path.dirname(__file__), "data", "checkpoint_74cb6e8_nav.npz")
-RUN_KW = dict(slots_per_chunk=20, progress=False, min_batch=2)
+RUN_KW = dict(ticks_per_chunk=20, progress=False, min_batch=2)
 STOP_AFTER = 2  # chunks in the checkpoint
 
 

@@ -75,7 +75,7 @@ def test_a_real_run_in_flight():
 
     exp = nav_experiment("paper", action_sets=("DCOB",), seeds=2, episodes=12,
                          episodes_in_flight=3)
-    res = runner.run(exp, slots_per_chunk=4000, progress=False)
+    res = runner.run(exp, ticks_per_chunk=4000, progress=False)
     out = in_start_order(res)
     assert out.completed.tolist() == [12, 12]
     for w in range(2):

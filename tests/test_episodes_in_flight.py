@@ -72,7 +72,7 @@ def _policy(key, q, tau, valid, index):
     return (greedy + index + (key[-1] % 3).astype(jnp.int32)) % n
 
 
-def _tiny(episodes_in_flight, steps_per_slot, episodes=7, sets=("DCOB",)):
+def _tiny(episodes_in_flight, steps_per_tick, episodes=7, sets=("DCOB",)):
     cfg = nav_config("paper", time_limit_s=1.5, **GAMMA_HYPER)
     basis = jittered_grid(0)
     d_n = nearest_bf_distances(basis, cfg.distance_norm)
@@ -80,7 +80,7 @@ def _tiny(episodes_in_flight, steps_per_slot, episodes=7, sets=("DCOB",)):
     return runner.make_experiment(
         task, nav_action_sets(list(sets), cfg), basis, d_n, cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=1,
-        episodes=episodes, steps_per_slot=steps_per_slot,
+        episodes=episodes, steps_per_tick=steps_per_tick,
         dtype=jnp.float64, policy=_policy,
         episodes_in_flight=episodes_in_flight)
 
@@ -92,7 +92,7 @@ def _reference(exp, order=None):
     key0 = keys[0]
     hyper = jax.tree.map(lambda v: v[0], hyper)
     aset = jax.tree.map(lambda v: v[0], aset)
-    E, N, S = prog.episodes_in_flight, prog.episodes, prog.steps_per_slot
+    E, N, S = prog.episodes_in_flight, prog.episodes, prog.steps_per_tick
     task, st = prog.task, prog.statics
     valid = asets.action_mask(aset, prog.num_actions)
     feat = jax.jit(lambda x: features(shared.basis, x))
@@ -180,21 +180,21 @@ def _program_run(exp, form="runner"):
         train_chunk = runner.batched_chunk(program, 400)
     else:
         train_chunk = jax.jit(lambda s, hh, aa, sh: jax.vmap(
-            lambda s1, h1, a1: program.run_slots(s1, h1, a1, sh, 400), in_axes=(0, 0, 0))(s, hh, aa))
+            lambda s1, h1, a1: program.run_ticks(s1, h1, a1, sh, 400), in_axes=(0, 0, 0))(s, hh, aa))
     st = train_chunk(st, h, a, shared)
     assert bool(np.all(st.learner.n_eps == exp.program.episodes))
     return st
 
 
-@pytest.mark.parametrize("e, steps_per_slot, form", [
+@pytest.mark.parametrize("e, steps_per_tick, form", [
     (3, 7, "program"),  # slots desynchronised: actions end on different ticks
     (3, 7, "runner"),  # the same with the decision work skipped where nobody decides
     (4, None, "runner"),  # every tick is one whole action: all slots decide on every tick
 ])
-def test_interleaving_equals_a_plain_python_reference(e, steps_per_slot, form):
+def test_interleaving_equals_a_plain_python_reference(e, steps_per_tick, form):
     with jax.enable_x64(True):
-        exp = _tiny(e, steps_per_slot or 10 ** 6)
-        if steps_per_slot is None:
+        exp = _tiny(e, steps_per_tick or 10 ** 6)
+        if steps_per_tick is None:
             exp = _tiny(e, exp.bundle.max_steps)
         theta_ref, log_ref, same_tick = _reference(exp)
         st = _program_run(exp, form)
@@ -253,7 +253,7 @@ def e3_exp():
 
 
 def test_resume_with_episodes_in_flight_equals_uninterrupted(e3_exp, tmp_path):
-    kw = dict(slots_per_chunk=40, progress=False, min_batch=2)
+    kw = dict(ticks_per_chunk=40, progress=False, min_batch=2)
     full = runner.run(e3_exp, out_dir=str(tmp_path / "a"), **kw)
     part = runner.run(e3_exp, out_dir=str(tmp_path / "b"), max_chunks=2, **kw)
     assert not part.info["complete"]
@@ -279,7 +279,7 @@ def test_no_retrace_across_chunks_with_episodes_in_flight(e3_exp):
     @jax.jit
     @chex.assert_max_traces(n=1)
     def chunk(state, hyper, aset, shared):
-        return jax.vmap(lambda s, hh, aa: program.run_slots(s, hh, aa, shared, 5))(state, hyper, aset)
+        return jax.vmap(lambda s, hh, aa: program.run_ticks(s, hh, aa, shared, 5))(state, hyper, aset)
 
     st = runner.batched_init(program)(keys, h, a, e3_exp.shared)
     for _ in range(3):
@@ -292,7 +292,7 @@ def test_divergence_freezes_the_whole_learner():
     h_bad = h_ok._replace(alpha0=1e9, delta_alpha=0.0)
     exp = nav_experiment("paper", action_sets=["DCOB"], seeds=2, episodes=30, hypers=[h_ok, h_bad],
                          episodes_in_flight=4)
-    res = runner.run(exp, slots_per_chunk=500, progress=False)
+    res = runner.run(exp, ticks_per_chunk=500, progress=False)
     bad = np.asarray(res.labels["hyper_index"]) == 1
     assert np.all(res.diverged[bad]) and not np.any(res.diverged[~bad])
     assert np.all(res.completed[~bad] == 30) and np.all(res.completed[bad] < 30)
@@ -327,7 +327,7 @@ def test_humanoid_with_episodes_in_flight():
     cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)
     exp = humanoid_experiment(cfg, action_sets=["DCOB", "GRID3"], seeds=1, episodes=3,
                               bf=_small_humanoid_basis(), episodes_in_flight=2)
-    res = runner.run(exp, slots_per_chunk=40, progress=False, compact=False)
+    res = runner.run(exp, ticks_per_chunk=40, progress=False, compact=False)
     assert res.info["complete"] and np.all(res.completed == 3) and not res.diverged.any()
     assert np.all(np.isfinite(res.returns)) and np.all(res.ep_end & END_TRUNCATED)
     assert all(sorted(set(row.tolist())) == [0, 1] for row in res.ep_slot)

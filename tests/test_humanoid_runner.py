@@ -21,13 +21,13 @@ _small_basis = _small_humanoid_basis  # the same small 21-D set as the E = 1 ref
 def crawl_result():
     cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)
     exp = humanoid_experiment(cfg, seeds=2, episodes=2, bf=_small_basis())
-    return exp, runner.run(exp, slots_per_chunk=60, progress=False, compact=False)
+    return exp, runner.run(exp, ticks_per_chunk=60, progress=False, compact=False)
 
 
 def test_short_crawl_run_of_every_action_set(crawl_result):
     exp, res = crawl_result
     assert exp.bundle.names == ("DCOB", "GRID3", "GRID5")
-    assert exp.bundle.num_actions == (36, 243, 3125) and exp.program.steps_per_slot == 1
+    assert exp.bundle.num_actions == (36, 243, 3125) and exp.program.steps_per_tick == 1
     assert res.info["complete"] and np.all(res.completed == 2)
     assert np.all(np.isfinite(res.returns)) and not res.diverged.any()
     # the time limit (20 ticks) is a truncation; the episode ends with the action in progress

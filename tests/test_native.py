@@ -394,8 +394,8 @@ def test_runner_on_native_backend_chunks_exactly(tmp_path):
 
     exp = _native_experiment()
     assert exp.metadata["task_info"]["backend"] == "native"
-    res_a = runner.run(exp, slots_per_chunk=200, progress=False, compact=False)
-    res_b = runner.run(exp, slots_per_chunk=7, progress=False, compact=False)
+    res_a = runner.run(exp, ticks_per_chunk=200, progress=False, compact=False)
+    res_b = runner.run(exp, ticks_per_chunk=7, progress=False, compact=False)
     assert res_a.info["complete"] and np.all(res_a.completed == 2)
     assert np.all(np.isfinite(res_a.returns)) and not res_a.diverged.any()
     np.testing.assert_array_equal(res_a.returns, res_b.returns)
@@ -406,7 +406,7 @@ def test_runner_on_native_backend_chunks_exactly(tmp_path):
 def _run_quiet(exp):
     from dcob_jax import runner
 
-    return runner.run(exp, slots_per_chunk=100, progress=False, compact=False)
+    return runner.run(exp, ticks_per_chunk=100, progress=False, compact=False)
 
 
 def test_gathered_decisions_equal_batched_and_are_batch_independent():
@@ -478,10 +478,10 @@ def test_split_seeds_merge_to_the_joint_run(tmp_path):
 
     kw = dict(sets=("DCOB", "GRID3"), episodes=3, time_limit_s=0.2, decisions="gathered")
     joint = runner.run(_native_experiment(seeds=[0, 1], **kw), out_dir=str(tmp_path / "joint"),
-                       name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
+                       name="crawl", ticks_per_chunk=100, progress=False, save_theta=True)
     for i, seeds in enumerate(([1], [0])):
         runner.run(_native_experiment(seeds=seeds, **kw), out_dir=str(tmp_path / f"p{i}"),
-                   name="crawl", slots_per_chunk=100, progress=False, save_theta=True)
+                   name="crawl", ticks_per_chunk=100, progress=False, save_theta=True)
     script = ["-c", "import sys; from dcob_jax.merge_cli import main; sys.exit(main())"]  # dcob-merge
     out = subprocess.run([sys.executable, *script, "--task", "crawl", "--out", str(tmp_path / "m"),
                           str(tmp_path / "p0"), str(tmp_path / "p1")], capture_output=True, text=True)
@@ -530,7 +530,7 @@ def test_parts_rejoined_continue_as_the_joint_run(tmp_path):
 
     kw = dict(sets=("DCOB",), episodes=4, time_limit_s=0.2, decisions="gathered",
               steps_per_slot=1)  # a slot is a tick: 4 episodes of 40 ticks, four chunks of 40
-    run = functools.partial(runner.run, name="crawl", slots_per_chunk=40, progress=False)
+    run = functools.partial(runner.run, name="crawl", ticks_per_chunk=40, progress=False)
     exps = {s: _native_experiment(seeds=list(s), **kw) for s in ((0,), (1,), (0, 1))}
     joint = run(exps[0, 1])
     parts = {s: str(tmp_path / f"p{s[0]}") for s in ((0,), (1,))}

@@ -100,23 +100,23 @@ def test_an_unfinished_run_without_its_checkpoint_is_not_replaced(tmp_path):
 
     exp = nav_experiment(nav_config("paper"), seeds=1, episodes=30, action_sets=["R4"])
     out = str(tmp_path / "lib")
-    res = runner.run(exp, out_dir=out, name="r", slots_per_chunk=50, max_chunks=1, progress=False)
+    res = runner.run(exp, out_dir=out, name="r", ticks_per_chunk=50, max_chunks=1, progress=False)
     assert not res.info["complete"]
     os.remove(os.path.join(out, "r.ckpt.npz"))
     before = _digests(out)
     with pytest.raises(OutDirRefused, match=r"^out_dir: .* holds the results of an unfinished run "
                        r"without its checkpoint .*r\.npz, r\.json.*resume=False to replace them"):
-        runner.run(exp, out_dir=out, name="r", slots_per_chunk=50, progress=False)
+        runner.run(exp, out_dir=out, name="r", ticks_per_chunk=50, progress=False)
     assert _digests(out) == before
     # a plot alone (another run's, or drawn by hand) is not replaced either
     open(os.path.join(out, "p.png"), "wb").close()
     with pytest.raises(OutDirRefused, match="p.png"):
-        runner.run(exp, out_dir=out, name="p", slots_per_chunk=50, progress=False)
-    res = runner.run(exp, out_dir=out, name="r", slots_per_chunk=50, progress=False, resume=False)
+        runner.run(exp, out_dir=out, name="p", ticks_per_chunk=50, progress=False)
+    res = runner.run(exp, out_dir=out, name="r", ticks_per_chunk=50, progress=False, resume=False)
     assert res.info["complete"]
     # finished: the library returns the saved result, writes nothing
     before = _digests(out)
-    again = runner.run(exp, out_dir=out, name="r", slots_per_chunk=50, progress=False)
+    again = runner.run(exp, out_dir=out, name="r", ticks_per_chunk=50, progress=False)
     assert again.info["reused"] and again.info["chunks_this_call"] == 0
     np.testing.assert_array_equal(again.returns, res.returns)
     assert _digests(out) == before
@@ -144,7 +144,7 @@ def test_a_checkpoint_of_other_settings_names_them_before_the_build(tmp_path, ca
     from dcob_jax.presets import nav_config
 
     exp = nav_experiment(nav_config("paper"), seeds=1, episodes=30, action_sets=["R4"])
-    runner.run(exp, out_dir=str(out), name="nav", slots_per_chunk=2000, max_chunks=1, progress=False)
+    runner.run(exp, out_dir=str(out), name="nav", ticks_per_chunk=2000, max_chunks=1, progress=False)
     monkeypatch.setattr(dcob_jax.runner, "run", lambda *a, **k: pytest.fail("reached the run"))
     assert nav_main(["--seeds", "1", "--episodes", "40", "--action-sets", "R4", "--out", str(out),
                      "--quiet"]) == 2

@@ -89,7 +89,7 @@ def test_train_while_loop_equals_chunked_run(small_exp):
     keys, h, a = small_exp.device_inputs()
     train = jax.jit(jax.vmap(runner.make_train(small_exp.program, 500), in_axes=(0, 0, 0, None)))
     st = train(keys, h, a, small_exp.shared)
-    res = runner.run(small_exp, slots_per_chunk=700, progress=False)
+    res = runner.run(small_exp, ticks_per_chunk=700, progress=False)
     assert np.array_equal(np.asarray(st.log.returns), res.returns, equal_nan=True)
     assert res.info["complete"] and np.all(res.completed == 25)
 
@@ -101,7 +101,7 @@ def test_no_retrace_of_the_batched_chunk(small_exp):
     @jax.jit
     @chex.assert_max_traces(n=1)
     def chunk(state, hyper, aset, shared):
-        return jax.vmap(lambda s, hh, aa: program.run_slots(s, hh, aa, shared, 20))(state, hyper, aset)
+        return jax.vmap(lambda s, hh, aa: program.run_ticks(s, hh, aa, shared, 20))(state, hyper, aset)
 
     st = runner.batched_init(program)(keys, h, a, small_exp.shared)
     for _ in range(3):
@@ -113,12 +113,12 @@ def test_no_retrace_of_the_batched_chunk(small_exp):
 
 
 def test_resume_equals_uninterrupted(small_exp, tmp_path):
-    full = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path / "a"),
+    full = runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path / "a"),
                       min_batch=2)
-    part = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path / "b"),
+    part = runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path / "b"),
                       max_chunks=3, min_batch=2)
     assert not part.info["complete"]
-    resumed = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path / "b"),
+    resumed = runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path / "b"),
                          min_batch=2)
     assert resumed.info["resumed_from_chunk"] == 3 and resumed.info["complete"]
     assert len(full.info["batch_history"]) > 1  # the batch shrank on the way
@@ -131,12 +131,12 @@ def test_resume_equals_uninterrupted(small_exp, tmp_path):
     # a checkpoint of other settings is refused
     other = nav_experiment("paper", action_sets=["DCOB", "R4", "R16"], seeds=3, episodes=30)
     with pytest.raises(ValueError, match="resume: .* belongs to another run"):
-        runner.run(other, slots_per_chunk=150, progress=False, out_dir=str(tmp_path / "b"))
+        runner.run(other, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path / "b"))
 
 
 def test_compaction_does_not_change_results(small_exp):
-    a = runner.run(small_exp, slots_per_chunk=200, progress=False, compact=False)
-    b = runner.run(small_exp, slots_per_chunk=200, progress=False, min_batch=1)
+    a = runner.run(small_exp, ticks_per_chunk=200, progress=False, compact=False)
+    b = runner.run(small_exp, ticks_per_chunk=200, progress=False, min_batch=1)
     assert [n for n, _ in b.info["batch_history"]][0] == 9 and len(b.info["batch_history"]) > 1
     assert np.array_equal(a.returns, b.returns, equal_nan=True)
 
@@ -145,7 +145,7 @@ def test_dcob_learns_to_reach_the_goal():
     # a short run with faster schedules (τ reaches the paper's 1000-episode value at 200)
     cfg = nav_config("paper", delta_tau=0.025, delta_alpha=0.01)
     res = runner.run(nav_experiment(cfg, action_sets=["DCOB"], seeds=4, episodes=200),
-                     slots_per_chunk=3000, progress=False)
+                     ticks_per_chunk=3000, progress=False)
     last = res.returns[:, -20:]
     assert np.mean(last > 0.5) >= 0.8  # the goal pays +1; other endings are negative
     assert np.mean(res.returns[:, :20] > 0.5) < 0.5
@@ -158,7 +158,7 @@ def test_divergence_is_detected_and_not_averaged():
     h_ok = nav_config("paper").learner.hyper()
     h_bad = h_ok._replace(alpha0=1e9, delta_alpha=0.0)  # a step size that blows θ up
     exp = nav_experiment("paper", action_sets=["DCOB"], seeds=2, episodes=30, hypers=[h_ok, h_bad])
-    res = runner.run(exp, slots_per_chunk=2000, progress=False)
+    res = runner.run(exp, ticks_per_chunk=2000, progress=False)
     bad = np.asarray(res.labels["hyper_index"]) == 1
     assert np.all(res.diverged[bad]) and not np.any(res.diverged[~bad])
     assert np.all(res.diverged_at[bad] >= 0)
@@ -173,11 +173,11 @@ def test_hyperparameter_sweep_is_a_batch_axis():
     base = nav_config("paper").learner.hyper()
     hypers = [base._replace(gamma=g) for g in (0.9, 0.95, 0.99)]
     exp = nav_experiment("paper", action_sets=["DCOB", "R8"], seeds=2, episodes=3, hypers=hypers)
-    assert exp.worlds.size == 12
-    assert sorted(set(np.asarray(exp.worlds.hyper.gamma).round(3))) == [0.9, 0.95, 0.99]
+    assert exp.learners.size == 12
+    assert sorted(set(np.asarray(exp.learners.hyper.gamma).round(3))) == [0.9, 0.95, 0.99]
     # a seed's key does not depend on the set or the setting it runs with
-    k = exp.worlds.keys
-    assert np.array_equal(k[exp.worlds.seed == 1][0], k[exp.worlds.seed == 1][-1])
+    k = exp.learners.keys
+    assert np.array_equal(k[exp.learners.seed == 1][0], k[exp.learners.seed == 1][-1])
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -216,8 +216,8 @@ def test_bf_file_of_wrong_dimension(tmp_path):
 def test_unknown_override_is_named():
     with pytest.raises(ValueError, match="radial_stepz: not a navigation setting"):
         nav_config("paper", radial_stepz=3)
-    with pytest.raises(ValueError, match="slots_per_chunk"):
-        runner.run(nav_experiment("paper", action_sets=["R4"], seeds=1, episodes=1), slots_per_chunk=0)
+    with pytest.raises(ValueError, match="ticks_per_chunk"):
+        runner.run(nav_experiment("paper", action_sets=["R4"], seeds=1, episodes=1), ticks_per_chunk=0)
 
 
 def test_experiment_metadata_is_json_ready(small_exp):
@@ -232,16 +232,16 @@ def test_experiment_metadata_is_json_ready(small_exp):
 
 
 def test_checkpoint_messages_name_the_flag(small_exp, tmp_path):
-    runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path), max_chunks=1)
+    runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path), max_chunks=1)
     other = nav_experiment("paper", action_sets=["DCOB", "R4", "R16"], seeds=3, episodes=30)
     with pytest.raises(ValueError, match="belongs to another run.*--no-resume.*resume=False"):
-        runner.run(other, slots_per_chunk=150, progress=False, out_dir=str(tmp_path))
+        runner.run(other, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path))
     ckpt = tmp_path / "run.ckpt.npz"
     ckpt.write_bytes(ckpt.read_bytes()[: ckpt.stat().st_size // 2])  # truncated
     with pytest.raises(ValueError, match=r"run\.ckpt\.npz is not a readable checkpoint.*--no-resume"):
-        runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path))
+        runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path))
     # --no-resume (resume=False) starts over
-    res = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
+    res = runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path),
                      resume=False, max_chunks=1)
     assert res.info["resumed_from_chunk"] is None
 
@@ -249,7 +249,7 @@ def test_checkpoint_messages_name_the_flag(small_exp, tmp_path):
 def test_interrupt_saves_what_is_complete_and_resumes(small_exp, tmp_path, monkeypatch):
     from dcob_jax.runner import progress
 
-    full = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2)
+    full = runner.run(small_exp, ticks_per_chunk=150, progress=False, min_batch=2)
     calls = dict(n=0)
     real = progress._Progress.update
 
@@ -261,10 +261,10 @@ def test_interrupt_saves_what_is_complete_and_resumes(small_exp, tmp_path, monke
 
     monkeypatch.setattr(progress._Progress, "update", update)
     with pytest.raises(runner.RunInterrupted, match="2 chunks are saved in .*run.ckpt.npz; run the same command again"):
-        runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2,
+        runner.run(small_exp, ticks_per_chunk=150, progress=False, min_batch=2,
                    out_dir=str(tmp_path), checkpoint_every=5)
     monkeypatch.setattr(progress._Progress, "update", real)
-    resumed = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2,
+    resumed = runner.run(small_exp, ticks_per_chunk=150, progress=False, min_batch=2,
                          out_dir=str(tmp_path))
     assert resumed.info["resumed_from_chunk"] == 2
     assert np.array_equal(full.returns, resumed.returns, equal_nan=True)
@@ -297,7 +297,7 @@ def test_a_finished_chunk_skips_its_ticks():
         navigation.make_task(cfg), nav_action_sets(["R4"], cfg), basis,
         nearest_bf_distances(basis, cfg.distance_norm), cfg.learner,
         distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=2,
-        episodes=2, steps_per_slot=1)
+        episodes=2, steps_per_tick=1)
     keys, h, a = exp.device_inputs()
     chunk = runner.batched_chunk(exp.program, 400, donate=False)
     st = chunk(runner.batched_init(exp.program)(keys, h, a, exp.shared), h, a, exp.shared)
@@ -312,7 +312,7 @@ def test_max_seconds_stops_resumably_and_on_chunk_reports(small_exp, tmp_path):
     resumable and the resumed run equals an uninterrupted one; the per-chunk reports count the
     episodes of each action set and never exceed the budget."""
     reports = []
-    part = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
+    part = runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path),
                       max_seconds=1e-9, on_chunk=reports.append, min_batch=2)
     assert not part.info["complete"] and part.info["chunks"] == 1 and len(reports) == 1
     r = reports[0]
@@ -321,12 +321,12 @@ def test_max_seconds_stops_resumably_and_on_chunk_reports(small_exp, tmp_path):
         assert r.episodes[name] == int(part.completed[part.labels["set_index"] == sel].sum())
     assert "chunk 1:" in r.line() and "DCOB" in r.line()
     rest = []
-    done = runner.run(small_exp, slots_per_chunk=150, progress=False, out_dir=str(tmp_path),
+    done = runner.run(small_exp, ticks_per_chunk=150, progress=False, out_dir=str(tmp_path),
                       on_chunk=rest.append, min_batch=2)
     assert done.info["complete"] and rest[-1].episodes == rest[-1].budget
     assert rest[-1].eta_s == 0.0 and "eta 0.0 min" in rest[-1].line()
     assert all(np.isnan(x.eta_s) or x.eta_s >= 0 for x in reports + rest)
-    whole = runner.run(small_exp, slots_per_chunk=150, progress=False, min_batch=2)
+    whole = runner.run(small_exp, ticks_per_chunk=150, progress=False, min_batch=2)
     assert np.array_equal(done.returns, whole.returns, equal_nan=True)
     with pytest.raises(ValueError, match="max_seconds"):
         runner.run(small_exp, max_seconds=0, progress=False)
@@ -380,3 +380,33 @@ def test_learner_ticks_left_uses_each_learners_recent_lengths():
     assert np.isnan(left[3])
     # two task steps per tick and two episodes in flight: a quarter of the ticks
     assert learner_ticks_left([3], ep_len[:1], 4, recent=2, steps_per_tick=2, in_flight=2)[0] == 6.25
+
+
+def test_the_old_tick_keywords_still_work_with_a_warning(small_exp):
+    """``slots_per_chunk=`` and ``steps_per_slot=``, the deprecated names of ``ticks_per_chunk=``
+    and ``steps_per_tick=``, give the same run with a DeprecationWarning; both names at once are
+    refused, naming the old one. The file format keeps its key names."""
+    from dcob_jax import navigation
+    from dcob_jax.dcob import nearest_bf_distances
+    from dcob_jax.experiments import nav_action_sets
+    from dcob_jax.ngnet import jittered_grid
+
+    new = runner.run(small_exp, ticks_per_chunk=150, progress=False, max_chunks=1)
+    with pytest.warns(DeprecationWarning, match="slots_per_chunk= is deprecated"):
+        old = runner.run(small_exp, slots_per_chunk=150, progress=False, max_chunks=1)
+    np.testing.assert_array_equal(new.returns, old.returns)
+    assert old.info["slots_per_chunk"] == 150 and old.info["slots"] == 150
+    with pytest.raises(ValueError, match="^slots_per_chunk: the deprecated name of ticks_per_chunk"):
+        runner.run(small_exp, ticks_per_chunk=100, slots_per_chunk=150)
+    cfg = nav_config("paper", time_limit_s=0.5)
+    basis = jittered_grid(0)
+    args = (navigation.make_task(cfg), nav_action_sets(["R4"], cfg), basis,
+            nearest_bf_distances(basis, cfg.distance_norm), cfg.learner)
+    kw = dict(distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=1,
+              episodes=1)
+    with pytest.warns(DeprecationWarning, match="steps_per_slot= is deprecated"):
+        exp = runner.make_experiment(*args, **kw, steps_per_slot=3)
+    assert exp.program.steps_per_tick == 3 and exp.metadata["steps_per_slot"] == 3
+    assert exp.worlds is exp.learners  # the deprecated name of the learner axis
+    with pytest.raises(ValueError, match="^steps_per_slot: the deprecated name of steps_per_tick"):
+        runner.make_experiment(*args, **kw, steps_per_tick=3, steps_per_slot=3)

@@ -61,7 +61,7 @@ def test_bad_devices_argument():
         runner.run(exp, devices="gpu", progress=False)
     with pytest.raises(ValueError, match="devices: empty"):
         runner.run(exp, devices=[], progress=False)
-    assert runner.world_mesh(None) is None
+    assert runner.learner_mesh(None) is None
 
 
 def test_single_device_list_is_unsharded():

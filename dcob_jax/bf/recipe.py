@@ -181,36 +181,56 @@ def fit(x, u, y, config: FitConfig | None = None, *,
             units = _initial_units(key_init, data, y.shape[1], reg, cfg, diag, say)
             first, start, seconds0 = 0, None, 0.0
         else:
-            diag.update({k: _copied(resume.done[k]) for k in DONE_KEYS if k in resume.done})
-            units, first, seconds0 = resume.units, resume.phase, resume.phase_seconds
-            start = EMStart(resume.q, resume.log_lik, resume.q_before)
-            say(f"resuming EM {'phase 0' if first == 0 else f'round {first}'} after "
-                f"{len(resume.q)} iterations (M={resume.units.num_active})")
+            units, first, start, seconds0 = _resumed(resume, diag, say)
         phases = _Phases(data, reg, cfg, diag, progress, on_state, state_every_s)
-        if first == 0:
-            units, trace = phases.run(units, 0, start, seconds0)
-            sig2 = units.sig2[units.active]
-            diag["divide_sig2"] = (float(np.percentile(sig2, cfg.divide_percentile))
-                                   if cfg.divide_sig2 is None else cfg.divide_sig2)
-            diag["sig2_phase0"] = sig2.copy()
-        for r in range(max(first, 1), cfg.rounds + 1):
-            if r == first:  # resumed inside this round: its deletion and division are done
-                units, trace = phases.run(units, r, start, seconds0)
-                continue
-            units, deleted = delete_units(units, trace.sum_posterior,
-                                          threshold=cfg.delete_threshold)
-            units, divided = divide_units(units, jax.random.fold_in(key_divide, r),
-                                          divide_sig2=diag["divide_sig2"], prob=cfg.divide_prob)
-            diag["deleted"].append(deleted)
-            diag["divided"].append(divided)
-            say(f"round {r}: deleted {deleted.size}, divided {divided.size}")
-            units, trace = phases.run(units, r, None, 0.0)
+        units, trace = _run_phases(phases, units, first, start, seconds0, key_divide, cfg, diag,
+                                   say)
+    return _fit_result(units, trace, diag, x.shape[0])
 
+
+def _resumed(resume: FitState, diag: dict, say):
+    """Where a resumed fit goes on: its units, phase, EM start and the phase's seconds so far;
+    what its finished part left copied into ``diag``."""
+    diag.update({k: _copied(resume.done[k]) for k in DONE_KEYS if k in resume.done})
+    first = resume.phase
+    say(f"resuming EM {'phase 0' if first == 0 else f'round {first}'} after "
+        f"{len(resume.q)} iterations (M={resume.units.num_active})")
+    return (resume.units, first, EMStart(resume.q, resume.log_lik, resume.q_before),
+            resume.phase_seconds)
+
+
+def _run_phases(phases: "_Phases", units, first: int, start, seconds0: float, key_divide,
+                cfg: FitConfig, diag: dict, say) -> tuple[UnitSlots, EMTrace]:
+    """EM phase 0 and the division threshold (§6.6) unless ``first`` > 0, then the rounds
+    (§6.5) from ``first`` on: deletion, division with fold_in(``key_divide``, r), EM. A round
+    resumed inside (r == ``first``) only finishes its EM from ``start``."""
+    if first == 0:
+        units, trace = phases.run(units, 0, start, seconds0)
+        sig2 = units.sig2[units.active]
+        diag["divide_sig2"] = (float(np.percentile(sig2, cfg.divide_percentile))
+                               if cfg.divide_sig2 is None else cfg.divide_sig2)
+        diag["sig2_phase0"] = sig2.copy()
+    for r in range(max(first, 1), cfg.rounds + 1):
+        if r == first:  # resumed inside this round: its deletion and division are done
+            units, trace = phases.run(units, r, start, seconds0)
+            continue
+        units, deleted = delete_units(units, trace.sum_posterior, threshold=cfg.delete_threshold)
+        units, divided = divide_units(units, jax.random.fold_in(key_divide, r),
+                                      divide_sig2=diag["divide_sig2"], prob=cfg.divide_prob)
+        diag["deleted"].append(deleted)
+        diag["divided"].append(divided)
+        say(f"round {r}: deleted {deleted.size}, divided {divided.size}")
+        units, trace = phases.run(units, r, None, 0.0)
+    return units, trace
+
+
+def _fit_result(units: UnitSlots, trace: EMTrace, diag: dict, num_samples: int):
+    """The fitted NGnet and the diagnostics completed with the fit's totals."""
     result = to_ngnet_units(units)
     diag["iterations"] = [p["iterations"] for p in diag["phases"]]
     diag["num_units"] = result.num_units
     diag["sigma"] = np.asarray(units.sigma)[np.asarray(units.active)]
-    diag["log_lik_per_sample"] = float(trace.log_lik[-1]) / x.shape[0]
+    diag["log_lik_per_sample"] = float(trace.log_lik[-1]) / num_samples
     return result, diag
 
 

@@ -9,7 +9,7 @@ Semantics.
   (|A|×K), its reward sums and counters. A learner has E slots (``episodes_in_flight``, static,
   default 1) and a budget of N episodes.
 * Every tick, every slot that is running an episode advances its action by up to
-  ``steps_per_slot`` task steps (masked after the action's end). Then each slot whose action has
+  ``steps_per_tick`` task steps (masked after the action's end). Then each slot whose action has
   ended takes its decision. When several slots of one learner finish an action on the same tick,
   their decisions and Q(λ) updates are applied one after another in slot order, each seeing θ as
   the previous one left it (so E identical start states cannot multiply one step into an
@@ -88,7 +88,7 @@ class LearnerProgram:
     num_actions: int  # A_max, rows of θ
     num_features: int  # K
     episodes: int  # N, the learner's episode budget
-    steps_per_slot: int  # task steps per tick
+    steps_per_tick: int  # task steps per tick
     episodes_in_flight: int = 1  # E, episode slots per learner
     bootstrap_at_end: str = "truncation_only"
     value_cache: str = "cached"
@@ -162,12 +162,12 @@ class LearnerProgram:
 
     def advance(self, s: ProgramState):
         """The first half of a tick: every running slot's action advances by up to
-        ``steps_per_slot`` task steps. Returns the state and ``ended`` (E,), the slots whose
+        ``steps_per_tick`` task steps. Returns the state and ``ended`` (E,), the slots whose
         action has ended and that now take a decision."""
         lrn, slots = s.learner, s.slots
         running = self.live(s) & slots.active
         act, out = self._over_slots(
-            lambda a, r: option.run_steps(self.task, self.statics, a, r, self.steps_per_slot),
+            lambda a, r: option.run_steps(self.task, self.statics, a, r, self.steps_per_tick),
             slots.act, running)
         slots = slots._replace(act=act, ep_steps=slots.ep_steps + out.steps)
         # a divergence of any environment freezes the learner now, before any decision on it
@@ -214,12 +214,12 @@ class LearnerProgram:
         s, ended = self.advance(s)
         return self.decide(s, hyper, aset, shared, ended)
 
-    def run_slots(self, s: ProgramState, hyper: LearnerHyper, aset, shared: Shared,
-                  num_slots: int) -> ProgramState:
+    def run_ticks(self, s: ProgramState, hyper: LearnerHyper, aset, shared: Shared,
+                  num_ticks: int) -> ProgramState:
         """A fixed number of ticks (one compiled chunk)."""
 
         def body(c, _):
             return self.tick(c, hyper, aset, shared), None
 
-        s, _ = jax.lax.scan(body, s, None, num_slots)
+        s, _ = jax.lax.scan(body, s, None, num_ticks)
         return s

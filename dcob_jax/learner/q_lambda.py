@@ -55,7 +55,7 @@ def q_values(theta, phi):
     """Q(x, ·) = θ φ(x), eq. 1: (|A|, K), (K,) → (|A|,).
 
     A plain matrix-vector product: unlike XLA's fused reductions, the dot kernel's rounding does
-    not depend on the batch around it (tests/test_runner.py checks a world alone against its batch),
+    not depend on the batch around it (tests/test_runner.py checks a learner alone against its batch),
     and it is twice as fast as the fixed-order tree of :func:`dcob_jax.numerics.matvec`."""
     return jnp.dot(theta, phi, precision=jax.lax.Precision.HIGHEST)
 

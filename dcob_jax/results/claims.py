@@ -119,6 +119,8 @@ def _speed_measures(report: dict, a: str, b: str) -> list[tuple[str, int, str]]:
 
 
 def judge(claim: Claim, report: dict) -> dict:
+    """``claim`` judged on a :func:`~dcob_jax.results.figures.paper_report` report: its verdict,
+    the evidence (one line per set compared with) and the reason where it is not judged."""
     names = report["action_sets"]
     res = dict(id=claim.id, paper=claim.paper, test=claim.test, subject=claim.subject)
     missing = [s for s in (claim.subject,) + claim.others if s not in names]
@@ -130,41 +132,51 @@ def judge(claim: Claim, report: dict) -> dict:
         return dict(res, verdict=NOT_YET, evidence=[], reason="the run has no set to compare with")
     if not report["n_included"].get(claim.subject):
         return dict(res, verdict=NOT_YET, evidence=[], reason=f"{claim.subject} has no included learner")
-    evidence = []
     if claim.kind in ("best_final", "worst_final"):
-        if report["partial"]:
-            return dict(res, verdict=NOT_YET, evidence=[],
-                        reason=f"partial run ({report['completed_episodes']} of "
-                               f"{report['episodes']} episodes): the final performance is not known yet")
-        label = report["final_window"]
-        if label is None:
-            return dict(res, verdict=NOT_YET, evidence=[], reason="the run has no last-100 window")
-        sign = 1 if claim.kind == "best_final" else -1
-        cmps = []
-        extra = report["final_window_500"]
-        for o in others:
-            wa, wb = report["windows"][claim.subject].get(label), report["windows"][o].get(label)
-            raw = _window_cmp(wa, wb)
-            cmps.append(raw * sign)
-            words = {1: f"{claim.subject} clearly above", -1: f"{claim.subject} clearly below",
-                     0: "CIs overlap"}
-            line = f"vs {o}: {label} {fmt_window(wa)} vs {fmt_window(wb)} ({words[raw]})"
-            if extra is not None:
-                ea, eb = report["windows"][claim.subject].get(extra), report["windows"][o].get(extra)
-                line += (f"; beside it, {extra} {fmt_window(ea)} vs {fmt_window(eb)} "
-                         f"({words[_window_cmp(ea, eb)]})")
-            evidence.append(line)
-        verdict = HOLDS if all(c == 1 for c in cmps) else FAILS if any(c == -1 for c in cmps) else UNDECIDED
-        short = report.get("paper_episodes") and report["episodes"] < report["paper_episodes"]
-        return dict(res, verdict=verdict, evidence=evidence,
-                    reason=(f"judged at the end of a {report['episodes']}-episode run; the paper's "
-                            f"figure has {report['paper_episodes']} episodes" if short else ""))
-    # speed claims
+        return _judge_final(claim, report, others, res)
+    return _judge_speed(claim, report, others, res)
+
+
+def _judge_final(claim: Claim, report: dict, others: list, res: dict) -> dict:
+    """A claim on the final performance: the subject's last-100 window clearly above (below) every
+    other set's."""
+    if report["partial"]:
+        return dict(res, verdict=NOT_YET, evidence=[],
+                    reason=f"partial run ({report['completed_episodes']} of "
+                           f"{report['episodes']} episodes): the final performance is not known yet")
+    label = report["final_window"]
+    if label is None:
+        return dict(res, verdict=NOT_YET, evidence=[], reason="the run has no last-100 window")
+    sign = 1 if claim.kind == "best_final" else -1
+    cmps, evidence = [], []
+    extra = report["final_window_500"]
+    for o in others:
+        wa, wb = report["windows"][claim.subject].get(label), report["windows"][o].get(label)
+        raw = _window_cmp(wa, wb)
+        cmps.append(raw * sign)
+        words = {1: f"{claim.subject} clearly above", -1: f"{claim.subject} clearly below",
+                 0: "CIs overlap"}
+        line = f"vs {o}: {label} {fmt_window(wa)} vs {fmt_window(wb)} ({words[raw]})"
+        if extra is not None:
+            ea, eb = report["windows"][claim.subject].get(extra), report["windows"][o].get(extra)
+            line += (f"; beside it, {extra} {fmt_window(ea)} vs {fmt_window(eb)} "
+                     f"({words[_window_cmp(ea, eb)]})")
+        evidence.append(line)
+    verdict = HOLDS if all(c == 1 for c in cmps) else FAILS if any(c == -1 for c in cmps) else UNDECIDED
+    short = report.get("paper_episodes") and report["episodes"] < report["paper_episodes"]
+    return dict(res, verdict=verdict, evidence=evidence,
+                reason=(f"judged at the end of a {report['episodes']}-episode run; the paper's "
+                        f"figure has {report['paper_episodes']} episodes" if short else ""))
+
+
+def _judge_speed(claim: Claim, report: dict, others: list, res: dict) -> dict:
+    """A claim on the learning speed: the subject's early windows and episodes to 90 % against
+    every other set's."""
     if not report["early_windows"] and not report["episodes_to_90"]:
         return dict(res, verdict=NOT_YET, evidence=[],
                     reason=f"the completed part ({report['completed_episodes']} episodes) is "
                            f"shorter than the first window (episodes 1-100)")
-    per_other = []
+    per_other, evidence = [], []
     for o in others:
         ms = _speed_measures(report, claim.subject, o)
         words = {1: f"{claim.subject} clearly faster", -1: f"{o} clearly faster", 0: "CIs overlap",

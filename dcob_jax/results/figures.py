@@ -251,38 +251,25 @@ def _provenance(info: dict) -> dict:
                        for pi in info.get("merged_from") or []])
 
 
-def paper_report(result: RunResult, task: str, *, min_learners: int | None = None,
-                 n_boot: int = N_BOOT, source: str | None = None) -> dict:
-    """Everything the paper's figure for ``task`` ('crawl': Fig. 6, 'jump': Fig. 8,
-    'navigation': Fig. 4) says, read off ``result``: per action set the windows, the episodes to
-    90 % of DCOB's final level, the claims judged, the diverged learners and the run's provenance.
-    A plain dict of JSON values (no NaN). See the module docstring for the definitions."""
-    check_task(task)
-    _single_setting(result)
-    res = completed_returns(result)
-    names = list(res.labels["set_names"])
-    set_idx = np.asarray(res.labels["set_index"])
-    div = np.asarray(res.diverged, bool)
-    planned = int(res.returns.shape[1])
-    n_done = common_episodes(res)
-    partial = n_done < planned
-    early, late = _windows(n_done)
+def _windows_by_set(res: RunResult, names: list, windows: list) -> dict:
+    """Per action set, its windows' summaries (a set without learners has no window)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        rows = summarise(res, windows=early + late) if early + late else [
-            dict(action_set=n) for n in names]
-    windows = {n: {} for n in names}  # a set without learners has no window
-    windows.update({r["action_set"]: {k: v for k, v in r.items() if isinstance(v, dict)} for r in rows})
-    final_label = late[0][0] if late else None
-    final_500 = late[1][0] if len(late) > 1 else None
+        rows = summarise(res, windows=windows) if windows else [dict(action_set=n) for n in names]
+    out = {n: {} for n in names}
+    out.update({r["action_set"]: {k: v for k, v in r.items() if isinstance(v, dict)} for r in rows})
+    return out
 
-    # DCOB's start, final level and the target
+
+def _reference_level(res: RunResult, names: list, set_idx, div, n_done: int, planned: int,
+                     n_boot: int) -> tuple[dict, dict]:
+    """DCOB's start, final level and 90 % target (``level``, with ``defined`` and the reason
+    where it is not), and per action set the episodes to that target with their bootstrap CI."""
     level = dict(defined=False, reason="")
-    t90 = {}
     ref_rows = (set_idx == names.index(REFERENCE)) & ~div if REFERENCE in names else np.zeros(0, bool)
     if not ref_rows.any():
         level["reason"] = f"the run has no included {REFERENCE} learner"
-    elif partial:
+    elif n_done < planned:
         level["reason"] = (f"partial run ({n_done} of {planned} episodes): "
                            f"{REFERENCE}'s final level is not known yet")
     elif n_done < FINAL_WINDOW:
@@ -302,19 +289,48 @@ def paper_report(result: RunResult, task: str, *, min_learners: int | None = Non
                                f"{float(d.mean()):+.3f} ± {hw if hw is None else round(hw, 3)})")
         else:
             level["defined"] = True
-            for i, name in enumerate(names):
-                rows_i = (set_idx == i) & ~div
-                if not rows_i.any():
-                    continue
-                xi = res.returns[rows_i, :n_done]
-                e = episodes_to_level(xi.mean(axis=0), target, level["direction"])
-                boot = _bootstrap_episodes(xi, target, level["direction"], n_boot, seed=i)
-                lo = np.percentile(boot, 2.5, method="lower")
-                hi = np.percentile(boot, 97.5, method="higher")
-                t90[name] = dict(episode=None if math.isinf(e) else int(e),
-                                 ci95=[None if math.isinf(lo) else int(lo),
-                                       None if math.isinf(hi) else int(hi)],
-                                 never_share=float(np.mean(np.isinf(boot))), n=int(rows_i.sum()))
+    if not level["defined"]:
+        return level, {}
+    t90 = {}
+    for i, name in enumerate(names):
+        rows_i = (set_idx == i) & ~div
+        if rows_i.any():
+            t90[name] = _episodes_to_target(res.returns[rows_i, :n_done], level, n_boot, seed=i)
+    return level, t90
+
+
+def _episodes_to_target(xi, level: dict, n_boot: int, seed: int) -> dict:
+    """The episode at which the mean of ``xi`` (learners × episodes) reaches DCOB's target, with
+    its 95 % bootstrap interval (None: never) and the share of resamples that never reach it."""
+    e = episodes_to_level(xi.mean(axis=0), level["target"], level["direction"])
+    boot = _bootstrap_episodes(xi, level["target"], level["direction"], n_boot, seed=seed)
+    lo = np.percentile(boot, 2.5, method="lower")
+    hi = np.percentile(boot, 97.5, method="higher")
+    return dict(episode=None if math.isinf(e) else int(e),
+                ci95=[None if math.isinf(lo) else int(lo), None if math.isinf(hi) else int(hi)],
+                never_share=float(np.mean(np.isinf(boot))), n=int(xi.shape[0]))
+
+
+def paper_report(result: RunResult, task: str, *, min_learners: int | None = None,
+                 n_boot: int = N_BOOT, source: str | None = None) -> dict:
+    """Everything the paper's figure for ``task`` ('crawl': Fig. 6, 'jump': Fig. 8,
+    'navigation': Fig. 4) says, read off ``result``: per action set the windows, the episodes to
+    90 % of DCOB's final level, the claims judged, the diverged learners and the run's provenance.
+    A plain dict of JSON values (no NaN). See the module docstring for the definitions."""
+    check_task(task)
+    _single_setting(result)
+    res = completed_returns(result)
+    names = list(res.labels["set_names"])
+    set_idx = np.asarray(res.labels["set_index"])
+    div = np.asarray(res.diverged, bool)
+    planned = int(res.returns.shape[1])
+    n_done = common_episodes(res)
+    partial = n_done < planned
+    early, late = _windows(n_done)
+    windows = _windows_by_set(res, names, early + late)
+    final_label = late[0][0] if late else None
+    final_500 = late[1][0] if len(late) > 1 else None
+    level, t90 = _reference_level(res, names, set_idx, div, n_done, planned, n_boot)
     figure, title = FIGURES[task]
     report = dict(
         task=task, figure=figure, title=title, source=source, episodes=planned,

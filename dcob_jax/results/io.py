@@ -25,7 +25,7 @@ class RunResult(NamedTuple):
     ep_end: np.ndarray  # (W, E) END_* bits
     completed: np.ndarray  # (W,) episodes completed
     diverged: np.ndarray  # (W,) bool
-    diverged_at: np.ndarray  # (W,) episode at which a world blew up (−1: never)
+    diverged_at: np.ndarray  # (W,) episode at which a learner blew up (−1: never)
     labels: dict
     info: dict  # timings, device, versions, chunks
     ep_slot: np.ndarray | None = None  # (W, E) episode slot that ran each episode (−1: none)

@@ -9,9 +9,10 @@ same learner in a batch, bit for bit). With batched decisions or MJX the merged 
 valid, but a learner's last bits may differ from those of one joint run.
 
 :func:`merge_results` checks that the parts are runs of one experiment (the same task, settings,
-basis set, action sets, episode budget and decision form: every metadata field but the seeds and
-the world count, and the CPU thread count, which changes no number) with no learner twice, and
-orders the learners as :func:`dcob_jax.runner.make_worlds` does (set, then setting, then seed).
+basis set, action sets, episode budget and decision form: every metadata field but the seeds,
+the learner count (``worlds``) and the CPU thread count, which changes no number) with no learner
+twice, and orders the learners as :func:`dcob_jax.runner.make_learners` does (set, then setting,
+then seed).
 """
 
 from __future__ import annotations
@@ -69,6 +70,27 @@ def merge_results(parts: Sequence[RunResult], names: Sequence[str] | None = None
         raise ValueError("merge: no parts given")
     names = [f"part{i}" for i in range(len(parts))] if names is None else list(names)
     first = parts[0]
+    meta0 = _check_parts(parts, names)
+    cat = lambda f: np.concatenate([np.asarray(f(p)) for p in parts])  # noqa: E731
+    set_index, hyper_index, seed = (cat(lambda p, k=k: p.labels[k])
+                                    for k in ("set_index", "hyper_index", "seed"))
+    _check_each_learner_once(parts, names, set_index, hyper_index, seed)
+    order = _order(set_index, hyper_index, seed)
+    slot = None if any(p.ep_slot is None for p in parts) else cat(lambda p: p.ep_slot)[order]
+    labels = dict(set_index=set_index[order], hyper_index=hyper_index[order], seed=seed[order],
+                  set_names=list(first.labels["set_names"]))
+    meta = dict(meta0, seeds=sorted({int(s) for s in seed.tolist()}), worlds=int(seed.size))
+    return RunResult(cat(lambda p: p.returns)[order], cat(lambda p: p.ep_len)[order],
+                     cat(lambda p: p.ep_actions)[order], cat(lambda p: p.ep_end)[order],
+                     cat(lambda p: p.completed)[order], cat(lambda p: p.diverged)[order],
+                     cat(lambda p: p.diverged_at)[order], labels, _merged_info(parts, names, meta),
+                     slot)
+
+
+def _check_parts(parts: list, names: list) -> dict:
+    """The first part's metadata; a ValueError naming the part and the field where the parts are
+    not one experiment."""
+    first = parts[0]
     meta0 = first.info.get("metadata")
     if meta0 is None:
         raise ValueError(f"merge: {names[0]} has no metadata (its .json beside the .npz is missing)")
@@ -86,9 +108,12 @@ def merge_results(parts: Sequence[RunResult], names: Sequence[str] | None = None
         if p.returns.shape[1] != first.returns.shape[1]:
             raise ValueError(f"merge: {name} has {p.returns.shape[1]} episodes per learner, "
                              f"{names[0]} {first.returns.shape[1]}")
-    cat = lambda f: np.concatenate([np.asarray(f(p)) for p in parts])  # noqa: E731
-    set_index, hyper_index, seed = (cat(lambda p, k=k: p.labels[k])
-                                    for k in ("set_index", "hyper_index", "seed"))
+    return meta0
+
+
+def _check_each_learner_once(parts: list, names: list, set_index, hyper_index, seed) -> None:
+    """A ValueError naming the learner and the two parts that both hold it."""
+    first = parts[0]
     owner = np.concatenate([np.full(p.returns.shape[0], i) for i, p in enumerate(parts)])
     seen: dict = {}
     for w, key in enumerate(zip(set_index.tolist(), hyper_index.tolist(), seed.tolist())):
@@ -97,11 +122,11 @@ def merge_results(parts: Sequence[RunResult], names: Sequence[str] | None = None
             raise ValueError(f"merge: learner {s} seed {key[2]} (setting {key[1]}) is in both "
                              f"{names[seen[key]]} and {names[owner[w]]}")
         seen[key] = owner[w]
-    order = _order(set_index, hyper_index, seed)
-    slot = None if any(p.ep_slot is None for p in parts) else cat(lambda p: p.ep_slot)[order]
-    labels = dict(set_index=set_index[order], hyper_index=hyper_index[order], seed=seed[order],
-                  set_names=list(first.labels["set_names"]))
-    meta = dict(meta0, seeds=sorted({int(s) for s in seed.tolist()}), worlds=int(seed.size))
+
+
+def _merged_info(parts: list, names: list, meta: dict) -> dict:
+    """The merged result's info: its metadata, each part's provenance and the wall times."""
+    first = parts[0]
     part_info = [dict(name=n, worlds=int(p.returns.shape[0]),
                       seeds=sorted({int(s) for s in np.asarray(p.labels["seed"]).tolist()}),
                       run_s=p.info.get("total_run_s", p.info.get("run_s")),
@@ -116,11 +141,9 @@ def merge_results(parts: Sequence[RunResult], names: Sequence[str] | None = None
                 run_s=max(run_s) if run_s else None, total_run_s=max(run_s) if run_s else None,
                 sum_run_s=sum(run_s) if run_s else None,
                 compile_s=max((pi["compile_s"] or 0.0) for pi in part_info),
+                # the results file format's names: 'slots_per_chunk' (ticks per chunk), 'worlds'
                 slots_per_chunk=first.info.get("slots_per_chunk"))
-    return RunResult(cat(lambda p: p.returns)[order], cat(lambda p: p.ep_len)[order],
-                     cat(lambda p: p.ep_actions)[order], cat(lambda p: p.ep_end)[order],
-                     cat(lambda p: p.completed)[order], cat(lambda p: p.diverged)[order],
-                     cat(lambda p: p.diverged_at)[order], labels, info, slot)
+    return info
 
 
 def merge_learners(parts: Sequence[SavedLearners]) -> SavedLearners:

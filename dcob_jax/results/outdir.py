@@ -25,6 +25,8 @@ from __future__ import annotations
 import json
 import os
 
+from dcob_jax.checks import renamed_keyword
+
 # what runner.run writes (the data of a run) and what the commands draw from it
 DATA_SUFFIXES = (".npz", ".json", "_theta.npz", ".ckpt.npz")
 DRAWN_SUFFIXES = (".png", "_summary.md", "_summary.json", "_figure.png", "_figure.md",
@@ -136,13 +138,16 @@ def read_json(path: str):
 
 
 def claim(out_dir: str, name: str, *, resume: bool, metadata: dict,
-          slots_per_chunk: int | None = None, need: tuple[str, ...] = ()) -> str:
+          ticks_per_chunk: int | None = None, need: tuple[str, ...] = (),
+          slots_per_chunk: int | None = None) -> str:
     """What a run of ``name`` with these settings may do in ``out_dir``: :data:`FRESH`,
     :data:`CONTINUE` (its checkpoint is there) or :data:`FINISHED` (a finished run of these
     settings is there: run nothing, rewrite nothing); :class:`OutDirRefused` otherwise.
     ``resume=False`` is the user asking to replace what is there (FRESH). ``need``: data
     suffixes the caller would write at the end (``'_theta.npz'``); a finished run lacking one is
-    continued from its checkpoint if it has one (which rewrites its data), else refused."""
+    continued from its checkpoint if it has one (which rewrites its data), else refused.
+    ``slots_per_chunk``: the deprecated name of ``ticks_per_chunk``."""
+    ticks = renamed_keyword("ticks_per_chunk", ticks_per_chunk, "slots_per_chunk", slots_per_chunk)
     files = present(out_dir, name)
     if not files or not resume:
         return FRESH
@@ -150,9 +155,7 @@ def claim(out_dir: str, name: str, *, resume: bool, metadata: dict,
     meta = read_json(os.path.join(out_dir, name + ".json"))
     if meta is not None and meta.get("complete") and isinstance(meta.get("metadata"), dict) \
             and name + ".npz" in files:
-        diffs = differences(settings(meta["metadata"]), settings(metadata))
-        if slots_per_chunk is not None and meta.get("slots_per_chunk") not in (None, slots_per_chunk):
-            diffs.append(("slots_per_chunk", meta.get("slots_per_chunk"), slots_per_chunk))
+        diffs = differences(settings(meta["metadata"]), settings(metadata)) + _tick_diff(meta, ticks)
         if diffs and has_ckpt:
             raise OtherSettings(out_dir, name, diffs)
         if diffs:
@@ -169,9 +172,7 @@ def claim(out_dir: str, name: str, *, resume: bool, metadata: dict,
         # its settings are those of the run's metadata, written with every checkpoint: a
         # checkpoint of other settings is refused here, naming them, before anything is built
         if meta is not None and isinstance(meta.get("metadata"), dict):
-            diffs = differences(settings(meta["metadata"]), settings(metadata))
-            if slots_per_chunk is not None and meta.get("slots_per_chunk") not in (None, slots_per_chunk):
-                diffs.append(("slots_per_chunk", meta.get("slots_per_chunk"), slots_per_chunk))
+            diffs = differences(settings(meta["metadata"]), settings(metadata)) + _tick_diff(meta, ticks)
             if diffs:
                 raise OtherSettings(out_dir, name, diffs)
         return CONTINUE
@@ -183,6 +184,14 @@ def claim(out_dir: str, name: str, *, resume: bool, metadata: dict,
     else:
         why = f"the metadata of a finished run without its {name}.npz"
     raise OutDirRefused(out_dir, files, why)
+
+
+def _tick_diff(meta: dict, ticks_per_chunk: int | None) -> list:
+    # "slots_per_chunk": the results file format's name of the key (older files load unchanged)
+    there = meta.get("slots_per_chunk")
+    if ticks_per_chunk is None or there in (None, ticks_per_chunk):
+        return []
+    return [("ticks_per_chunk", there, ticks_per_chunk)]
 
 
 def refuse_existing(out_dir: str, files: list[str], why: str = "files of an earlier run") -> None:

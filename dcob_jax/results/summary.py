@@ -1,5 +1,5 @@
 """Summaries of run results: learning curves and window means with 95 % confidence intervals
-over seeds, per action set (and hyperparameter setting). Diverged worlds are excluded and listed,
+over seeds, per action set (and hyperparameter setting). Diverged learners are excluded and listed,
 never averaged in."""
 
 from __future__ import annotations

@@ -18,12 +18,14 @@ from dcob_jax.runner.experiment import Experiment
 RESTART_HINT = "remove it, or start over: --no-resume (command line), resume=False (runner.run)"
 
 
-def fingerprint(exp: Experiment, slots_per_chunk: int) -> str:
+def fingerprint(exp: Experiment, ticks_per_chunk: int) -> str:
     """Identifies a run: a checkpoint resumes only the run that wrote it. Settings that cannot
     change a number (:data:`NOT_IN_FINGERPRINT`: the native backend's CPU thread count) are left
     out, so a run started on 2 cores resumes on 16."""
-    w = exp.worlds
-    blob = json.dumps(dict(meta=_semantic(exp.metadata), slots=slots_per_chunk,
+    w = exp.learners
+    # the keys are the checkpoint format's names ('slots': the ticks per chunk): renaming one
+    # changes every fingerprint, and old checkpoints would no longer resume
+    blob = json.dumps(dict(meta=_semantic(exp.metadata), slots=ticks_per_chunk,
                            seed=w.seed.tolist(), set_index=w.set_index.tolist(),
                            hyper_index=w.hyper_index.tolist()),
                       sort_keys=True, default=json_default)

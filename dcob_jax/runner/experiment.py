@@ -1,8 +1,9 @@
 """Experiment assembly: the learner axis and :func:`make_experiment`.
 
-A run is a flat axis of W learners (called *worlds* in the API: one learner with its E episode
-slots), the product of action sets × hyperparameter settings × seeds, so one ``jit(vmap(...))``
-covers every comparison of a figure. Each learner carries its own PRNG key, its traced
+A run is a flat axis of W learners, the batch element (a learner has its seed and runs E
+episode slots, each on its own world), the product of action sets × hyperparameter settings ×
+seeds, so one ``jit(vmap(...))`` covers every comparison of a figure. Each learner carries its
+own PRNG key, its traced
 hyperparameters (:class:`~dcob_jax.learner.config.LearnerHyper`, given once here and passed as
 arguments, never closed over) and the parameters of its own action set
 (:class:`~dcob_jax.action_sets.ActionSetParams`, padded to a common size).
@@ -18,23 +19,23 @@ import jax.numpy as jnp
 import numpy as np
 
 from dcob_jax import action_sets as asets
-from dcob_jax.checks import check_choice, check_positive_int
+from dcob_jax.checks import check_choice, check_positive_int, renamed_keyword
 from dcob_jax.learner.config import LearnerConfig, LearnerHyper, validate_hyper
 from dcob_jax.learner.program import LearnerProgram, Shared
 from dcob_jax.ngnet import BasisSet, to_device
 
-WORLD_AXIS = "worlds"
+LEARNER_AXIS = "learners"  # the mesh axis of the learners (runner.loop.learner_mesh)
 DECISIONS = ("batched", "gathered")  # how a batch takes its decisions (runner.loop.batched_chunk)
 
 
 # --------------------------------------------------------------------------------------------
-# The world axis
+# The learner axis
 # --------------------------------------------------------------------------------------------
 
 
 @dataclasses.dataclass(frozen=True)
-class Worlds:
-    """The flat world axis: per-world program inputs (NumPy) and host-side labels."""
+class Learners:
+    """The flat learner axis: per-learner program inputs (NumPy) and host-side labels."""
 
     keys: np.ndarray  # (W, 2) uint32 PRNG keys
     hyper: LearnerHyper  # leaves (W,)
@@ -54,12 +55,12 @@ class Worlds:
                     set_names=list(self.set_names))
 
 
-def make_worlds(bundle: asets.ActionSetBundle, seeds: int | Sequence[int],
-                hypers: LearnerHyper | Sequence[LearnerHyper]) -> Worlds:
-    """Worlds for every (action set, hyperparameter setting, seed), seeds varying fastest.
+def make_learners(bundle: asets.ActionSetBundle, seeds: int | Sequence[int],
+                  hypers: LearnerHyper | Sequence[LearnerHyper]) -> Learners:
+    """A learner for every (action set, hyperparameter setting, seed), seeds varying fastest.
 
-    A world's key depends on its seed only, so a seed gives the same world whether it runs alone
-    or beside other action sets or settings.
+    A learner's key depends on its seed only, so a seed gives the same learner whether it runs
+    alone or beside other action sets or settings.
     """
     seeds = _check_seeds(seeds)
     if isinstance(hypers, LearnerHyper):
@@ -75,7 +76,7 @@ def make_worlds(bundle: asets.ActionSetBundle, seeds: int | Sequence[int],
     keys = np.stack([np.asarray(jax.random.PRNGKey(int(sd))) for sd in seed]).astype(np.uint32)
     hyp = LearnerHyper(*(np.asarray([hypers[i][f] for i in h_idx], np.float64)
                          for f in range(len(LearnerHyper._fields))))
-    return Worlds(keys, hyp, bundle.for_worlds(s_idx), s_idx.astype(np.int32),
+    return Learners(keys, hyp, bundle.for_worlds(s_idx), s_idx.astype(np.int32),
                   h_idx.astype(np.int32), seed.astype(np.int64), bundle.names, tuple(hypers))
 
 
@@ -93,7 +94,7 @@ def _check_seeds(seeds) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------------------------
-# An experiment: the program, its shared data and its worlds
+# An experiment: the program, its shared data and its learners
 # --------------------------------------------------------------------------------------------
 
 
@@ -103,13 +104,18 @@ class Experiment:
 
     program: LearnerProgram
     shared: Shared  # device arrays
-    worlds: Worlds
+    learners: Learners
     bundle: asets.ActionSetBundle
     metadata: dict  # JSON-ready description (config, BF source, …)
 
+    @property
+    def worlds(self) -> Learners:
+        """The deprecated name of :attr:`learners` (kept for a release)."""
+        return self.learners
+
     def device_inputs(self, dtype=None):
         dtype = dtype or self.program.dtype
-        w = self.worlds
+        w = self.learners
         hyper = LearnerHyper(*(jnp.asarray(v, dtype) for v in w.hyper))
         aset = asets.ActionSetParams(*(
             jnp.asarray(v, dtype) if np.issubdtype(np.asarray(v).dtype, np.floating) else jnp.asarray(v)
@@ -126,15 +132,20 @@ def make_shared(task, basis: BasisSet, d_n: np.ndarray, tables: np.ndarray, dtyp
 
 def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet, d_n: np.ndarray,
                     learner: LearnerConfig, *, distance_norm: str, reference_offset: int,
-                    seeds, episodes: int, hypers=None, steps_per_slot: int | None = None,
+                    seeds, episodes: int, hypers=None, steps_per_tick: int | None = None,
                     dtype=jnp.float32, policy=None, metadata: dict | None = None,
-                    episodes_in_flight: int = 1, decisions: str = "batched") -> Experiment:
+                    episodes_in_flight: int = 1, decisions: str = "batched",
+                    steps_per_slot: int | None = None) -> Experiment:
     """Assemble an experiment from a task, action-set specs and a basis set (validated first).
 
     ``episodes``: each learner's budget N; ``episodes_in_flight``: E, the episodes each learner
     runs at once (see :mod:`dcob_jax.learner.program` for the semantics; 1 is the paper's
     algorithm). ``decisions``: 'batched' or 'gathered' (see :mod:`dcob_jax.runner.gathered`;
-    'gathered' suits CPU cores when few learners decide per tick)."""
+    'gathered' suits CPU cores when few learners decide per tick). ``steps_per_tick``: task
+    steps per tick (None: the longest action's, so a tick is one whole action);
+    ``steps_per_slot``: its deprecated name."""
+    steps_per_tick = renamed_keyword("steps_per_tick", steps_per_tick, "steps_per_slot",
+                                     steps_per_slot)
     check_positive_int("episodes", episodes)
     check_choice("decisions", decisions, DECISIONS)
     check_episodes_in_flight(episodes_in_flight)
@@ -143,29 +154,31 @@ def make_experiment(task, specs: Sequence[asets.ActionSetSpec], basis: BasisSet,
                          f"has dimension {task.state_dim}")
     statics = asets.ActionStatics(task.c_p, task.c_d, task.dt, distance_norm, reference_offset)
     bundle = asets.build_action_sets(specs, basis, d_n, statics)
-    if steps_per_slot is None:
-        steps_per_slot = bundle.max_steps
-    check_positive_int("steps_per_slot", steps_per_slot)
-    worlds = make_worlds(bundle, seeds, learner.hyper() if hypers is None else hypers)
+    if steps_per_tick is None:
+        steps_per_tick = bundle.max_steps
+    check_positive_int("steps_per_tick", steps_per_tick)
+    learners = make_learners(bundle, seeds, learner.hyper() if hypers is None else hypers)
     program = LearnerProgram(
         task=task, statics=statics, num_actions=bundle.max_actions, num_features=basis.num_units,
-        episodes=int(episodes), steps_per_slot=int(steps_per_slot),
+        episodes=int(episodes), steps_per_tick=int(steps_per_tick),
         episodes_in_flight=int(episodes_in_flight), bootstrap_at_end=learner.bootstrap_at_end,
         value_cache=learner.value_cache, trace_max=float(learner.trace_max), dtype=dtype,
         policy=policy, decisions=decisions,
         set_sizes=tuple(int(n) for n in bundle.num_actions), max_action_steps=int(bundle.max_steps))
     shared = make_shared(task, basis, d_n, bundle.tables, dtype)
+    # the metadata's keys are the results and checkpoint file format's names (old files load and
+    # resume): 'steps_per_slot' is the task steps per tick, 'worlds' the number of learners
     meta = dict(task=task.name, task_info=task.info, action_sets=list(bundle.names),
                 num_actions=list(bundle.num_actions), max_actions=bundle.max_actions,
                 num_bfs=basis.num_units, bf_dim=basis.dim, episodes=int(episodes),
                 episodes_in_flight=int(episodes_in_flight), decisions=decisions,
-                steps_per_slot=int(steps_per_slot), max_action_steps=bundle.max_steps,
-                learner=dataclasses.asdict(learner), worlds=worlds.size,
-                seeds=sorted(set(worlds.seed.tolist())),
-                hypers=[h._asdict() for h in worlds.hypers], dtype=jnp.dtype(dtype).name,
+                steps_per_slot=int(steps_per_tick), max_action_steps=bundle.max_steps,
+                learner=dataclasses.asdict(learner), worlds=learners.size,
+                seeds=sorted(set(learners.seed.tolist())),
+                hypers=[h._asdict() for h in learners.hypers], dtype=jnp.dtype(dtype).name,
                 d_n=dict(min=float(np.min(d_n)), max=float(np.max(d_n)), mean=float(np.mean(d_n))))
     meta.update(metadata or {})
-    return Experiment(program, shared, worlds, bundle, meta)
+    return Experiment(program, shared, learners, bundle, meta)
 
 
 def check_episodes_in_flight(e) -> int:
@@ -174,3 +187,9 @@ def check_episodes_in_flight(e) -> int:
         raise ValueError(f"episodes_in_flight: got {e!r}; expected a positive integer "
                          f"(episodes each learner runs at once; 1 is the paper's algorithm)")
     return int(e)
+
+
+# Deprecated names (kept for a release): the learner axis was called the world axis.
+Worlds = Learners
+make_worlds = make_learners
+WORLD_AXIS = LEARNER_AXIS

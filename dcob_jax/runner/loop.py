@@ -2,7 +2,7 @@
 
 * :func:`batched_init` and :func:`batched_chunk`: the learners' initial state and one chunk of
   ticks of every learner (vmapped, or with gathered decisions), optionally sharded over a
-  :func:`world_mesh`; the host loop that drives them is :func:`dcob_jax.runner.host.run`.
+  :func:`learner_mesh`; the host loop that drives them is :func:`dcob_jax.runner.host.run`.
 * :func:`make_train` returns ``train(key, hyper, aset, shared)`` for one learner, running its
   whole training inside one compiled call (a ``while_loop`` over fixed-length chunks of ticks);
   batch it with ``jax.jit(jax.vmap(train, in_axes=(0, 0, 0, None)))``.
@@ -19,7 +19,7 @@ import numpy as np
 from dcob_jax.learner.program import LearnerProgram, ProgramState
 from dcob_jax.results.io import RunResult
 from dcob_jax.runner import gathered
-from dcob_jax.runner.experiment import WORLD_AXIS, Worlds
+from dcob_jax.runner.experiment import LEARNER_AXIS, Learners
 
 # --------------------------------------------------------------------------------------------
 # Compiled functions
@@ -33,10 +33,10 @@ def batched_init(program: LearnerProgram):
 
 def batched_tick(program: LearnerProgram, states: ProgramState, hyper, aset, shared):
     """One tick of the batch, decisions vmapped: every learner's task steps, then the decisions
-    of all (masked where no slot ended), skipped if no learner decides where ticks are shorter
-    than actions (most of the humanoid's ticks; with E > 1 per slot index)."""
+    of all (masked where no episode slot's action ended), skipped if no learner decides where
+    ticks are shorter than actions (most of the humanoid's ticks; with E > 1 per slot index)."""
     states, ended = jax.vmap(program.advance)(states)
-    skip = program.max_action_steps is None or program.steps_per_slot < program.max_action_steps
+    skip = program.max_action_steps is None or program.steps_per_tick < program.max_action_steps
     needed = jnp.any(ended, axis=0) if skip and program.episodes_in_flight > 1 else None
     vdecide = jax.vmap(functools.partial(program.decide, needed=needed), in_axes=(0, 0, 0, None, 0))
     decide = functools.partial(vdecide, states, hyper, aset, shared, ended)
@@ -44,14 +44,14 @@ def batched_tick(program: LearnerProgram, states: ProgramState, hyper, aset, sha
     return jax.lax.cond(jnp.any(ended), decide, lambda: states) if skip else decide()
 
 
-def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = True, mesh=None,
+def batched_chunk(program: LearnerProgram, num_ticks: int, *, donate: bool = True, mesh=None,
                   gathered_tick=None):
-    """jit of ``num_slots`` ticks of the batch (one chunk): :func:`batched_tick`, or with
+    """jit of ``num_ticks`` ticks of the batch (one chunk): :func:`batched_tick`, or with
     ``program.decisions == 'gathered'`` :func:`.gathered.gathered_tick` (the CPU's form; that
     module says why), or ``gathered_tick`` in its place (:func:`.gathered.reference_gathered_tick`
     for checks). A tick at which no learner is live is skipped: a finished chunk costs little.
 
-    With a ``mesh`` (see :func:`world_mesh`) the learner axis of every input and output is sharded
+    With a ``mesh`` (see :func:`learner_mesh`) the learner axis of every input and output is sharded
     over it and the shared data replicated, so a chunk's output state is a valid input of the next
     chunk (without ``out_shardings`` XLA may replicate zero-size leaves, e.g. MJX's empty mocap
     arrays, and an AOT-compiled chunk would then refuse them)."""
@@ -68,19 +68,19 @@ def batched_chunk(program: LearnerProgram, num_slots: int, *, donate: bool = Tru
             return jax.lax.cond(jnp.any(vlive(s)), lambda: vtick(s, hyper, aset, shared),
                                 lambda: s), None
 
-        state, _ = jax.lax.scan(body, state, None, num_slots)
+        state, _ = jax.lax.scan(body, state, None, num_ticks)
         return state
 
     donate_argnums = (0,) if donate else ()
     if mesh is None:
         return jax.jit(chunk, donate_argnums=donate_argnums)
-    part = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(WORLD_AXIS))
+    part = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(LEARNER_AXIS))
     rep = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec())
     return jax.jit(chunk, donate_argnums=donate_argnums, in_shardings=(part, part, part, rep),
                    out_shardings=part)
 
 
-def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
+def make_train(program: LearnerProgram, ticks_per_chunk: int = 256):
     """``train(key, hyper, aset, shared) -> ProgramState`` for one learner: the whole run, compiled;
     chunks of ticks until it has completed its episodes (or diverged). Under ``vmap`` the loop
     runs until every learner is done, finished ones frozen by masks."""
@@ -88,21 +88,21 @@ def make_train(program: LearnerProgram, slots_per_chunk: int = 256):
     def train(key, hyper, aset, shared):
         state = program.init(key, hyper, aset, shared)
         return jax.lax.while_loop(
-            program.live, lambda s: program.run_slots(s, hyper, aset, shared, slots_per_chunk), state)
+            program.live, lambda s: program.run_ticks(s, hyper, aset, shared, ticks_per_chunk), state)
 
     return train
 
 
-def result_from_state(state: ProgramState, worlds: Worlds, info: dict) -> RunResult:
+def result_from_state(state: ProgramState, learners: Learners, info: dict) -> RunResult:
     g = lambda a: np.asarray(jax.device_get(a))  # noqa: E731
     log, lrn = state.log, state.learner
     return RunResult(g(log.returns), g(log.ep_len), g(log.ep_actions), g(log.ep_end),
-                     g(lrn.n_eps), g(lrn.diverged), g(lrn.diverged_at), worlds.labels(), info,
+                     g(lrn.n_eps), g(lrn.diverged), g(lrn.diverged_at), learners.labels(), info,
                      ep_slot=g(log.slot))
 
 
-def world_mesh(devices=None):
-    """A one-axis ``Mesh`` named 'worlds' over ``devices`` (a list, or "all" for every device
+def learner_mesh(devices=None):
+    """A one-axis ``Mesh`` named 'learners' (the learner axis) over ``devices`` (a list, or "all" for every device
     of this process); None for a single device (no sharding)."""
     if devices is None:
         return None
@@ -115,4 +115,7 @@ def world_mesh(devices=None):
         raise ValueError("devices: empty list")
     if len(devices) == 1:
         return None
-    return jax.sharding.Mesh(np.array(devices), (WORLD_AXIS,))
+    return jax.sharding.Mesh(np.array(devices), (LEARNER_AXIS,))
+
+
+world_mesh = learner_mesh  # the deprecated name (kept for a release)

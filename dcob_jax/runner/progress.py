@@ -126,12 +126,12 @@ class ChunkReport(NamedTuple):
 
 
 class _ChunkReporter:
-    def __init__(self, worlds: Worlds, program: LearnerProgram, full, slots_per_chunk: int,
+    def __init__(self, worlds: Worlds, program: LearnerProgram, full, ticks_per_chunk: int,
                  fixed_share: float = float("inf")):
         self.w, self.dt = worlds, float(program.task.dt)
         self.episodes = program.episodes
-        self.steps_per_tick, self.in_flight = program.steps_per_slot, program.episodes_in_flight
-        self.slots, self.fixed_share = slots_per_chunk, fixed_share
+        self.steps_per_tick, self.in_flight = program.steps_per_tick, program.episodes_in_flight
+        self.ticks, self.fixed_share = ticks_per_chunk, fixed_share
         self.n0 = full.learner.n_eps.copy()
         self.prev = full.learner.n_eps.copy()
         self.prev_run_s = 0.0
@@ -155,6 +155,6 @@ class _ChunkReporter:
         running = int(np.sum((self.prev < self.episodes) & ~diverged))
         left = learner_ticks_left(n, full.log.ep_len, self.episodes, steps_per_tick=self.steps_per_tick,
                                   in_flight=self.in_flight, skip=diverged)
-        eta = tail_eta_s(left, (run_s - self.prev_run_s) / self.slots, running, self.fixed_share)
+        eta = tail_eta_s(left, (run_s - self.prev_run_s) / self.ticks, running, self.fixed_share)
         self.prev, self.prev_run_s = n.copy(), run_s
         return ChunkReport(chunk, eps, budget, last, div, sim_s / max(run_s, 1e-9), run_s, eta)

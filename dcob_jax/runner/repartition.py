@@ -3,7 +3,7 @@ re-partitioning a figure's seed parts (e.g. five two-seed processes joined into 
 ones, or one part split over two machines).
 
 A learner's numbers do not depend on the batch it runs in (a gathered learner shares nothing
-with its neighbours; a world's key depends on its seed only), and every part advances each of
+with its neighbours; a learner's key depends on its seed only), and every part advances each of
 its learners by the same ticks per chunk. So parts stopped after the same number of chunks hold
 exactly the learners a run of their union would hold after that many chunks, and a run started
 from them continues exactly (a test compares it with the uninterrupted joint run, bit for bit).
@@ -23,7 +23,7 @@ from dcob_jax.runner.experiment import Experiment
 
 
 def _labels(exp: Experiment) -> list[tuple]:
-    w = exp.worlds
+    w = exp.learners
     return [(w.set_names[s], tuple(float(v) for v in w.hypers[h]), int(sd))
             for s, h, sd in zip(w.set_index, w.hyper_index, w.seed)]
 
@@ -38,15 +38,15 @@ def _settings(exp: Experiment) -> dict:
     return comparable_metadata(json.loads(json.dumps(exp.metadata, default=json_default)))
 
 
-def state_from_parts(exp: Experiment, parts, slots_per_chunk: int) -> dict:
+def state_from_parts(exp: Experiment, parts, ticks_per_chunk: int) -> dict:
     """The full state of ``exp``'s learners taken from other runs' checkpoints.
 
     ``parts``: ``[(checkpoint path, that run's Experiment), …]``; each experiment must equal
     ``exp`` in every setting but its seeds (the fingerprint of its checkpoint is checked against
-    it, with this run's ``slots_per_chunk``). Every learner of ``exp`` must be in exactly one
+    it, with this run's ``ticks_per_chunk``). Every learner of ``exp`` must be in exactly one
     part; a part's other learners are left out. All parts must be at the same chunk.
 
-    Returns dict(state (NumPy pytree, world-indexed like the runner's host state), chunks,
+    Returns dict(state (NumPy pytree, learner-indexed like the runner's host state), chunks,
     run_s (what these learners have cost so far: each part's running time in process-seconds,
     shared out equally over its learners, summed over the learners taken), joined_from (one
     entry per part used: path, fingerprint, chunks, run_s, seeds, learners, learners_taken)).
@@ -57,46 +57,60 @@ def state_from_parts(exp: Experiment, parts, slots_per_chunk: int) -> dict:
     found: dict[tuple, tuple[int, int]] = {}  # label -> (part, row)
     loaded, joined = [], []
     for p, (path, pexp) in enumerate(parts):
-        diff = first_difference(_settings(exp), _settings(pexp))
-        if diff:
-            raise ValueError(f"init_from: {path}: {diff} differs from this run's; only the "
-                             f"seeds may differ between the parts and the run")
-        init = jax.vmap(pexp.program.init, in_axes=(0, 0, 0, None))
-        template = jax.eval_shape(init, *pexp.device_inputs(), pexp.shared)
-        fp = fingerprint(pexp, slots_per_chunk)
-        try:
-            ck = load_checkpoint(path, template, fp)
-        except OtherRunsCheckpoint:
-            raise ValueError(f"init_from: {path} was not written by a run of these settings "
-                             f"and seeds {pexp.metadata.get('seeds')} with "
-                             f"{slots_per_chunk} slots per chunk") from None
-        loaded.append(jax.tree.map(np.asarray, ck["state"]))
+        state, entry = _load_part(exp, path, pexp, ticks_per_chunk)
+        loaded.append(state)
+        joined.append(entry)
         for row, label in enumerate(_labels(pexp)):
             if label in found and label in want:
                 raise ValueError(f"init_from: {_describe(label)} is in both "
                                  f"{parts[found[label][0]][0]} and {path}")
             found.setdefault(label, (p, row))
-        joined.append(dict(path=str(path), fingerprint=fp, chunks=ck["chunks"], run_s=ck["run_s"],
-                           seeds=list(pexp.metadata.get("seeds", []))))
-        if ck.get("joined_from"):
-            joined[-1]["joined_from"] = ck["joined_from"]
     missing = [_describe(lb) for lb in want if lb not in found]
     if missing:
         raise ValueError(f"init_from: {', '.join(missing)} in none of the parts")
     used = sorted({found[lb][0] for lb in want})
     joined = [joined[i] for i in used]
-    chunks = {j["chunks"] for j in joined}
-    if len(chunks) > 1:
-        at = ", ".join(f"{j['path']}: {j['chunks']}" for j in joined)
-        raise ValueError(f"init_from: the parts are at different chunks ({at}); continue each to "
-                         f"the same chunk first (dcob-humanoid --max-chunks N)")
+    chunks = _common_chunk(joined)
     rows = [found[lb] for lb in want]
     for i, j in zip(used, joined):  # a part's running time, shared out over its learners
-        j["learners"], j["learners_taken"] = len(parts[i][1].worlds.seed), sum(p == i for p, _ in rows)
+        j["learners"], j["learners_taken"] = len(parts[i][1].learners.seed), sum(p == i for p, _ in rows)
 
     def take(*leaves):
         return np.stack([leaves[p][r] for p, r in rows])
 
     state = jax.tree.map(take, *loaded)
     run_s = sum(j["run_s"] * j["learners_taken"] / j["learners"] for j in joined)
-    return dict(state=state, chunks=chunks.pop(), run_s=float(run_s), joined_from=joined)
+    return dict(state=state, chunks=chunks, run_s=float(run_s), joined_from=joined)
+
+
+def _load_part(exp: Experiment, path, pexp: Experiment, ticks_per_chunk: int):
+    """One part's state (NumPy) and its ``joined_from`` entry; a ValueError naming the part if
+    its settings or its checkpoint are not this run's."""
+    diff = first_difference(_settings(exp), _settings(pexp))
+    if diff:
+        raise ValueError(f"init_from: {path}: {diff} differs from this run's; only the "
+                         f"seeds may differ between the parts and the run")
+    init = jax.vmap(pexp.program.init, in_axes=(0, 0, 0, None))
+    template = jax.eval_shape(init, *pexp.device_inputs(), pexp.shared)
+    fp = fingerprint(pexp, ticks_per_chunk)
+    try:
+        ck = load_checkpoint(path, template, fp)
+    except OtherRunsCheckpoint:
+        raise ValueError(f"init_from: {path} was not written by a run of these settings "
+                         f"and seeds {pexp.metadata.get('seeds')} with "
+                         f"{ticks_per_chunk} ticks per chunk") from None
+    entry = dict(path=str(path), fingerprint=fp, chunks=ck["chunks"], run_s=ck["run_s"],
+                 seeds=list(pexp.metadata.get("seeds", [])))
+    if ck.get("joined_from"):
+        entry["joined_from"] = ck["joined_from"]
+    return jax.tree.map(np.asarray, ck["state"]), entry
+
+
+def _common_chunk(joined: list) -> int:
+    """The chunk all the parts used are at (a ValueError naming them if they differ)."""
+    chunks = {j["chunks"] for j in joined}
+    if len(chunks) > 1:
+        at = ", ".join(f"{j['path']}: {j['chunks']}" for j in joined)
+        raise ValueError(f"init_from: the parts are at different chunks ({at}); continue each to "
+                         f"the same chunk first (dcob-humanoid --max-chunks N)")
+    return chunks.pop()

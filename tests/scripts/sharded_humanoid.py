@@ -14,8 +14,8 @@ from dcob_jax.experiments import humanoid_experiment  # noqa: E402
 
 cfg = humanoid_config("crawl", "paper", crawl_time_limit_s=0.1)
 exp = humanoid_experiment(cfg, seeds=2, episodes=2, action_sets=["DCOB", "GRID3"])
-one = runner.run(exp, slots_per_chunk=60, progress=False, compact=False)
-two = runner.run(exp, slots_per_chunk=60, progress=False, compact=False, devices="all")
+one = runner.run(exp, ticks_per_chunk=60, progress=False, compact=False)
+two = runner.run(exp, ticks_per_chunk=60, progress=False, compact=False, devices="all")
 print(json.dumps(dict(max_abs_diff=float(np.nanmax(np.abs(one.returns - two.returns))),
                       same_lengths=bool(np.array_equal(one.ep_len, two.ep_len)),
                       complete=bool(one.info["complete"] and two.info["complete"]),
