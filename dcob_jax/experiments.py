@@ -132,7 +132,7 @@ def task_experiment(cfg, *, preset: str = "paper", action_sets: Sequence[str] | 
     return make_experiment(
         task, specs, basis, d_n, cfg.learner, distance_norm=cfg.distance_norm,
         reference_offset=cfg.reference_offset, seeds=seeds, episodes=episodes, hypers=hypers,
-        steps_per_slot=entry.steps_per_tick if steps_per_tick is None else steps_per_tick,
+        steps_per_tick=entry.steps_per_tick if steps_per_tick is None else steps_per_tick,
         dtype=dtype, policy=policy, episodes_in_flight=episodes_in_flight,
         decisions=resolve_decisions(decisions),
         metadata=dict(config=to_dict(cfg), bf=bf_info,

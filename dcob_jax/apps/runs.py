@@ -84,7 +84,7 @@ def claim(exp, args, out: str, name: str, need=()) -> None:
 
     try:
         claim_out(out, name, resume=not args.no_resume, metadata=exp.metadata,
-                  slots_per_chunk=args.ticks_per_chunk, need=need)
+                  ticks_per_chunk=args.ticks_per_chunk, need=need)
     except OutDirRefused as e:
         raise UsageError(e.line("--out", "--no-resume")) from None
 
@@ -95,7 +95,7 @@ def run(exp, args, out: str, name: str, overrides: dict, **kw):
     from dcob_jax.results.outdir import OutDirRefused
 
     try:
-        return runner.run(exp, out_dir=out, name=name, slots_per_chunk=args.ticks_per_chunk,
+        return runner.run(exp, out_dir=out, name=name, ticks_per_chunk=args.ticks_per_chunk,
                           resume=not args.no_resume, progress=not args.quiet, **kw)
     except OutDirRefused as e:
         raise UsageError(e.line("--out", "--no-resume")) from None

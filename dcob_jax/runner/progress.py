@@ -22,7 +22,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dcob_jax.learner.program import LearnerProgram
-from dcob_jax.runner.experiment import Worlds
+from dcob_jax.runner.experiment import Learners
 
 
 def learner_ticks_left(completed, ep_len, budget: int, *, steps_per_tick: int = 1,
@@ -68,7 +68,7 @@ def tail_eta_s(ticks_left, s_per_tick: float, n_running: int, fixed_share: float
     return float(np.sum(seg * s_per_tick * (fixed_share + k) / (fixed_share + max(n_running, 1))))
 
 
-class _Progress:
+class ProgressBar:
     def __init__(self, total: int, label: str, enabled: bool, stream=None):
         self.total, self.label, self.enabled = total, label, enabled
         self.stream = stream or sys.stderr
@@ -118,13 +118,13 @@ class ChunkReport(NamedTuple):
                 f"{self.run_s / 60:.1f} min | eta {eta}")
 
 
-class _ChunkReporter:
-    def __init__(self, worlds: Worlds, program: LearnerProgram, full, slots_per_chunk: int):
-        self.w, self.dt = worlds, float(program.task.dt)
+class ChunkReporter:
+    def __init__(self, learners: Learners, program: LearnerProgram, full, ticks_per_chunk: int):
+        self.w, self.dt = learners, float(program.task.dt)
         self.episodes = program.episodes
-        self.steps_per_tick, self.in_flight = program.steps_per_slot, program.episodes_in_flight
+        self.steps_per_tick, self.in_flight = program.steps_per_tick, program.episodes_in_flight
         # c0 / c1 of a tick, as the task's engine measured it (∞: a batched JAX program)
-        self.slots, self.fixed_share = slots_per_chunk, float(program.task.fixed_cost_share)
+        self.ticks, self.fixed_share = ticks_per_chunk, float(program.task.fixed_cost_share)
         self.n0 = full.learner.n_eps.copy()
         self.prev = full.learner.n_eps.copy()
         self.prev_run_s = 0.0
@@ -148,6 +148,6 @@ class _ChunkReporter:
         running = int(np.sum((self.prev < self.episodes) & ~diverged))
         left = learner_ticks_left(n, full.log.ep_len, self.episodes, steps_per_tick=self.steps_per_tick,
                                   in_flight=self.in_flight, skip=diverged)
-        eta = tail_eta_s(left, (run_s - self.prev_run_s) / self.slots, running, self.fixed_share)
+        eta = tail_eta_s(left, (run_s - self.prev_run_s) / self.ticks, running, self.fixed_share)
         self.prev, self.prev_run_s = n.copy(), run_s
         return ChunkReport(chunk, eps, budget, last, div, sim_s / max(run_s, 1e-9), run_s, eta)
