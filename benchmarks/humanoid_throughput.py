@@ -39,7 +39,7 @@ from dcob_jax.apps.common import cpu_list
 from dcob_jax.apps.cpus import pin_cpus
 from dcob_jax.environment import NO_FLAGS
 
-from dcob_jax.presets import humanoid_config
+from dcob_jax.presets import LONG_RUN, humanoid_config
 from dcob_jax.humanoid import env as henv
 from dcob_jax.humanoid import model as hm
 from dcob_jax.humanoid import mjx_tick as hx
@@ -72,7 +72,7 @@ def measure_bare(cfg, batch, ticks, repeats, tag, out):
     steps = batch * ticks * cfg.substeps
     return emit(dict(bench="humanoid_bare", tag=tag, batch=batch, ticks=ticks,
                      substeps=cfg.substeps, physics_dt=cfg.physics_dt,
-                     self_collision=cfg.self_collision, solver=cfg.solver,
+                     self_collision=cfg.self_collision, solver=cfg.solver, contact=cfg.contact,
                      iterations=cfg.solver_iterations, ls_iterations=cfg.ls_iterations,
                      compile_s=compile_s, run_s_median=med, run_s_all=times,
                      physics_steps_per_s=steps / med,
@@ -127,8 +127,6 @@ def inflight(args):
     E. Physics steps count every slot of every learner (idle slots of the last round included)."""
     from dcob_jax import runner
     from dcob_jax.experiments import humanoid_experiment
-
-    from dcob_jax.presets import LONG_RUN
 
     cfg = humanoid_config("crawl", args.preset, **(LONG_RUN if args.long_run else {}))
     t_all = time.perf_counter()
@@ -226,6 +224,10 @@ KNOBS = {
     "floor_only_dt_1ms": dict(self_collision="none", physics_dt=0.001, substeps=5),
     "dt_0.5ms_newton_it4_ls4": dict(physics_dt=0.0005, substeps=10, solver_iterations=4,
                                     ls_iterations=4),
+    # the contact model of the committed legacy figures, against the default (calibrated)
+    "contact_legacy": dict(contact="legacy"),
+    "long_run": dict(LONG_RUN),
+    "long_run_contact_legacy": dict(LONG_RUN, contact="legacy"),
 }
 DRIFT_KNOBS = ("default", "dt_0.5ms", "dt_1ms", "floor_only", "newton_it4_ls4",
                "dt_0.5ms_newton_it4_ls4")
