@@ -388,7 +388,7 @@ def test_the_old_tick_keywords_still_work_with_a_warning(small_exp):
     refused, naming the old one. The file format keeps its key names."""
     from dcob_jax import navigation
     from dcob_jax.dcob import nearest_bf_distances
-    from dcob_jax.experiments import nav_action_sets
+    from dcob_jax.tasks import task_entry
     from dcob_jax.ngnet import jittered_grid
 
     new = runner.run(small_exp, ticks_per_chunk=150, progress=False, max_chunks=1)
@@ -400,7 +400,7 @@ def test_the_old_tick_keywords_still_work_with_a_warning(small_exp):
         runner.run(small_exp, ticks_per_chunk=100, slots_per_chunk=150)
     cfg = nav_config("paper", time_limit_s=0.5)
     basis = jittered_grid(0)
-    args = (navigation.make_task(cfg), nav_action_sets(["R4"], cfg), basis,
+    args = (navigation.make_task(cfg), task_entry("nav").action_sets(["R4"], cfg), basis,
             nearest_bf_distances(basis, cfg.distance_norm), cfg.learner)
     kw = dict(distance_norm=cfg.distance_norm, reference_offset=cfg.reference_offset, seeds=1,
               episodes=1)
