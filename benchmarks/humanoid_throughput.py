@@ -4,6 +4,7 @@ a coarser physics step drifts. One JSON line per measurement (compile time apart
 
     python -m benchmarks.humanoid_throughput scaling --batches 1,32,256,1024,4096,16384
     python -m benchmarks.humanoid_throughput knobs --batch 1024
+    python -m benchmarks.humanoid_throughput contact --batch 1024 --long-run
     python -m benchmarks.humanoid_throughput drift
     python -m benchmarks.humanoid_throughput inflight --e 1,8,32,64 --ticks 40 --episodes 2000
     python -m benchmarks.humanoid_throughput memory --e 1,64
@@ -18,6 +19,8 @@ a coarser physics step drifts. One JSON line per measurement (compile time apart
   flight each: physics steps/s in total and per learner, completed episodes per minute per
   learner, decisions/s, compile time, GPU memory; ``--seconds-per-e`` bounds each E's run.
 * ``memory``: the bytes of one learner's state at each E (shapes only, nothing compiled).
+* ``contact``: the bare tick under each trial of :mod:`benchmarks.contact_search` (``--variants``
+  picks some): what each part of a contact setting costs on MJX.
 * ``drift``: one open-loop command sequence (random-motion references recorded at 0.2 ms) is
   replayed at 0.5 ms and 1 ms; deviation of joint angles and torso pose from the 0.2 ms run.
 """
@@ -63,8 +66,8 @@ def bare_program(phys, substeps):
     return jax.jit(run)
 
 
-def measure_bare(cfg, batch, ticks, repeats, tag, out):
-    phys = hx.make_physics(cfg)
+def measure_bare(cfg, batch, ticks, repeats, tag, out, phys=None, **extra):
+    phys = hx.make_physics(cfg) if phys is None else phys
     d0 = jax.tree.map(lambda a: jnp.broadcast_to(a, (batch,) + a.shape), hx.initial_data(phys))
     ctrls = _random_targets(jax.random.PRNGKey(0), batch, ticks, phys)
     compiled, compile_s = compile_aot(bare_program(phys, cfg.substeps), d0, ctrls)
@@ -77,7 +80,7 @@ def measure_bare(cfg, batch, ticks, repeats, tag, out):
                      compile_s=compile_s, run_s_median=med, run_s_all=times,
                      physics_steps_per_s=steps / med,
                      us_per_batched_step=med / (ticks * cfg.substeps) * 1e6,
-                     sim_seconds_per_s=batch * ticks * cfg.tick_s / med), out)
+                     sim_seconds_per_s=batch * ticks * cfg.tick_s / med, **extra), out)
 
 
 def measure_pipeline(cfg, batch, ticks, repeats, bf, out, action_sets=("DCOB",)):
@@ -249,6 +252,30 @@ def knobs(args):
         measure_bare(cfg, args.batch, args.ticks, args.repeats, tag, args.out)
 
 
+def contact(args):
+    """The bare tick under each contact trial of :mod:`benchmarks.contact_search` (its
+    formulation and cone, μ, impratio, friction solref), on the default or long-run physics:
+    what each part of a contact setting costs on MJX (the fidelity of each is that benchmark's)."""
+    from mujoco import mjx
+
+    from benchmarks.contact_search import TRIALS
+
+    tags = [t for t in args.variants.split(",") if t] or list(TRIALS)
+    unknown = [t for t in tags if t not in TRIALS]
+    if unknown:
+        raise SystemExit(f"--variants: unknown {unknown}; choose from {sorted(TRIALS)}")
+    for tag in tags:
+        setting = TRIALS[tag]
+        cfg = humanoid_config("crawl", args.preset, **(LONG_RUN if args.long_run else {}),
+                              contact="calibrated" if setting["pd_in_solve"] else "legacy")
+        m = hm.load_model(cfg)
+        hm.set_contact_params(m, setting)
+        mx = mjx.put_model(m, impl=hx.IMPL)
+        phys = hx.Physics(m, mx, hm.make_indices(m, hx.contact_slot_geoms(mx)))
+        measure_bare(cfg, args.batch, args.ticks, args.repeats, "contact_" + tag, args.out,
+                     phys=phys, trial=tag, setting=setting, long_run=bool(args.long_run))
+
+
 def drift(args):
     """Replay one open-loop reference sequence at coarser physics steps; compare trajectories."""
     from dcob_jax.bf import random_motion as rm
@@ -297,7 +324,7 @@ def drift(args):
 
 def main():
     p = argparse.ArgumentParser()
-    p.add_argument("what", choices=["scaling", "knobs", "drift", "inflight", "memory"])
+    p.add_argument("what", choices=["scaling", "knobs", "contact", "drift", "inflight", "memory"])
     p.add_argument("--preset", default="paper")
     p.add_argument("--batches", default="1,32,256,1024,4096,16384")
     p.add_argument("--pipeline-batches", default="", help="subset of --batches for the pipeline")
@@ -314,7 +341,7 @@ def main():
     p.add_argument("--seeds", type=int, default=10, help="seeds per action set (inflight)")
     p.add_argument("--backend", default="mjx", choices=("mjx", "native"), help="inflight: physics engine")
     p.add_argument("--threads", type=int, default=1, help="inflight, native: CPU threads")
-    p.add_argument("--long-run", action="store_true", help="inflight: the LONG_RUN physics settings")
+    p.add_argument("--long-run", action="store_true", help="inflight, contact: the LONG_RUN physics settings")
     p.add_argument("--decisions", default="auto",
                    help="inflight: decision forms to compare, comma-separated (auto, batched, gathered)")
     p.add_argument("--seconds-per-e", type=float, default=60.0,
@@ -328,12 +355,13 @@ def main():
     p.add_argument("--out", default=None)
     args = p.parse_args()
     pin_cpus(args.cpus)  # before JAX starts its CPU backend (it sizes its thread pool to the CPUs)
-    selected_knobs(args.variants)  # a misspelt tag fails here, before any compile
+    if args.what != "contact":
+        selected_knobs(args.variants)  # a misspelt tag fails here, before any compile
     if args.what in ("inflight", "memory"):
         [int(x) for x in args.e.split(",")]  # a malformed --e fails before any compile
     if args.episodes is None and args.what != "inflight":
         args.episodes = 16
-    dict(scaling=scaling, knobs=knobs, drift=drift, inflight=inflight, memory=memory)[args.what](args)
+    dict(scaling=scaling, knobs=knobs, contact=contact, drift=drift, inflight=inflight, memory=memory)[args.what](args)
 
 
 if __name__ == "__main__":
