@@ -46,6 +46,7 @@ from dcob_jax.presets import LONG_RUN, humanoid_config
 from dcob_jax.humanoid import env as henv
 from dcob_jax.humanoid import model as hm
 from dcob_jax.humanoid import mjx_tick as hx
+from dcob_jax.humanoid.backends import BACKENDS
 
 
 def _random_targets(key, batch, ticks, phys):
@@ -339,7 +340,7 @@ def main():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--e", default="1,8,32,64", help="episodes in flight per learner (inflight, memory)")
     p.add_argument("--seeds", type=int, default=10, help="seeds per action set (inflight)")
-    p.add_argument("--backend", default="mjx", choices=("mjx", "native"), help="inflight: physics engine")
+    p.add_argument("--backend", default="mjx", choices=tuple(BACKENDS), help="inflight: physics engine")
     p.add_argument("--threads", type=int, default=1, help="inflight, native: CPU threads")
     p.add_argument("--long-run", action="store_true", help="inflight, contact: the LONG_RUN physics settings")
     p.add_argument("--decisions", default="auto",
