@@ -63,3 +63,51 @@ def test_gpu_jobs_are_one_script_with_named_sub_commands():
         assert (ROOT / (module.replace(".", "/") + ".py")).exists(), module
     for script in re.findall(r"python3 (scripts/\w+\.py)", text):
         assert (ROOT / script).exists(), script
+
+
+# ----- the house rules of the library (issue 25) ------------------------------------------------
+
+import ast  # noqa: E402
+
+LIBRARY = sorted((ROOT / "dcob_jax").rglob("*.py"))
+
+
+def _tree(path):
+    return ast.parse(path.read_text(encoding="utf-8"), str(path))
+
+
+def _imports(tree):
+    """(module, name) of every ``from dcob_jax… import name`` and (module, None) of every
+    ``import dcob_jax…``, function-local ones included."""
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("dcob_jax"):
+            for a in node.names:
+                yield node.module, a.name
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.startswith("dcob_jax"):
+                    yield a.name, None
+
+
+def test_nothing_below_the_commands_imports_them():
+    """The commands (dcob_jax/apps) are the top floor: no library module imports them."""
+    up = [f"{p.relative_to(ROOT)}: {m}" for p in LIBRARY if "apps" not in p.parts
+          for m, _ in _imports(_tree(p)) if m == "dcob_jax.apps" or m.startswith("dcob_jax.apps.")]
+    assert not up, f"imports that run back up into dcob_jax.apps: {up}"
+
+
+def test_no_private_name_crosses_a_module():
+    """A name another module needs is public: no ``from dcob_jax.x import _name``."""
+    private = [f"{p.relative_to(ROOT)}: {m}.{n}" for p in LIBRARY for m, n in _imports(_tree(p))
+               if n and n.startswith("_") and not n.startswith("__")]
+    assert not private, f"underscore names imported across modules: {private}"
+
+
+def test_no_module_over_400_lines_and_no_function_over_80():
+    long_modules = [f"{p.relative_to(ROOT)} ({n})" for p in LIBRARY
+                    if (n := p.read_text(encoding="utf-8").count("\n")) > 400]
+    long_functions = [f"{p.relative_to(ROOT)}:{f.name} ({f.end_lineno - f.lineno + 1})"
+                      for p in LIBRARY for f in ast.walk(_tree(p))
+                      if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))
+                      and f.end_lineno - f.lineno + 1 > 80]
+    assert not long_modules and not long_functions, (long_modules, long_functions)
