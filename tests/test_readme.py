@@ -6,7 +6,6 @@ names; a command whose --out is a shipped folder under docs/ writes the files sh
 sibling set), and none writes replay outputs into a folder of committed figures; and the command
 blocks name all four commands. Written against whatever README.md is there."""
 
-import contextlib
 import os
 import re
 import shlex
@@ -187,22 +186,6 @@ def _small(argv, work, k: int) -> list[str] | None:
     return [prog] + args
 
 
-@contextlib.contextmanager
-def _affinity_kept():
-    """Give back this process's CPU affinity (every thread's, as ``pin_cpus`` sets it) after a
-    command that ran in it."""
-    if not hasattr(os, "sched_getaffinity"):
-        yield
-        return
-    cpus = os.sched_getaffinity(0)
-    try:
-        yield
-    finally:
-        for tid in [int(t) for t in os.listdir("/proc/self/task")]:
-            with contextlib.suppress(OSError):
-                os.sched_setaffinity(tid, cpus)
-
-
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     return str(tmp_path_factory.mktemp("readme"))
@@ -219,8 +202,10 @@ def test_readme_command_blocks_run_small_and_write_what_the_readme_names(where, 
         return  # parsed above; too large for a CPU test
     if argv[0] != "dcob-nav":
         pytest.importorskip("mujoco")
-    with _affinity_kept():  # a block with --cpus pins this process; the next blocks need it free
-        code = _main(small[0])(small[1:])
+    before = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
+    code = _main(small[0])(small[1:])
+    if before is not None:  # a --cpus command pins itself only while it runs
+        assert os.sched_getaffinity(0) == before, f"`{' '.join(small)}` left this process pinned"
     err = capsys.readouterr().err
     assert code == 0, f"README.md: `{' '.join(argv)}` (small: {' '.join(small)}): exit {code}: {err[-600:]}"
     out = _value(argv, "--out")

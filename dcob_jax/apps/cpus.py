@@ -34,13 +34,18 @@ def pin_cpus(cpus: list[int] | None, flag: str = "--cpus") -> None:
     if missing:
         raise UsageError(f"{flag}: got {compact(cpus)}; CPU {compact(missing)} is not one this "
                          f"process may run on; allowed: {compact(allowed)}")
+    set_every_thread(cpus)  # threads already started (e.g. a BLAS pool) keep their mask otherwise
+    os.sched_setaffinity(0, cpus)
+
+
+def set_every_thread(cpus) -> None:
+    """Give every thread of this process the CPU set ``cpus`` (Linux)."""
     tids = [0]
     with contextlib.suppress(OSError):
         tids = [int(t) for t in os.listdir("/proc/self/task")]
-    for tid in tids:  # threads already started (e.g. a BLAS pool) keep their mask otherwise
+    for tid in tids:
         with contextlib.suppress(OSError):  # a thread that ended meanwhile
             os.sched_setaffinity(tid, cpus)
-    os.sched_setaffinity(0, cpus)
 
 
 @contextlib.contextmanager
@@ -57,9 +62,4 @@ def pinned_cpus(cpus: list[int] | None, flag: str = "--cpus"):
     try:
         yield
     finally:
-        tids = [0]
-        with contextlib.suppress(OSError):
-            tids = [int(t) for t in os.listdir("/proc/self/task")]
-        for tid in tids:  # the threads started meanwhile (XLA's pool) too
-            with contextlib.suppress(OSError):
-                os.sched_setaffinity(tid, before)
+        set_every_thread(before)  # the threads started meanwhile (XLA's pool) too
